@@ -17,8 +17,9 @@ use crate::api::ApiSettings;
 use crate::backends::BackendSettings;
 use bedside_mission::{MissionSettings, RouteSettings};
 use bedside_runtime::settings::{
-    Checker, ControllerSettings, Invalid, NavigationSettings, Places, PlatformSettings,
-    RoomSettings, SamplerSettings, WatchdogSettings, check_places,
+    Checker, ControllerSettings, HomeSettings, Invalid, JoystickSettings, NavigationSettings,
+    Places, PlatformSettings, RangingSettings, RoomSettings, SamplerSettings, WatchdogSettings,
+    check_places,
 };
 use bedside_sim::SimSettings;
 use bedside_socketcan::OdriveSettings;
@@ -44,6 +45,9 @@ pub struct BedsideConfig {
     pub controller: ControllerSettings,
     pub navigation: NavigationSettings,
     pub watchdog: WatchdogSettings,
+    pub ranging: RangingSettings,
+    pub home: HomeSettings,
+    pub joystick: JoystickSettings,
     pub room: RoomSettings,
     pub places: Places,
     /// Optional: without legs every straight line between places is taken as clear.
@@ -137,6 +141,9 @@ impl BedsideConfig {
         self.navigation.check(&mut c);
         self.watchdog.check(&mut c);
         self.room.check(&mut c);
+        self.ranging.check(self.platform.body_radius_mm, &mut c);
+        self.home.check(&self.room, &mut c);
+        self.joystick.check(&mut c);
         check_places(
             &self.places,
             &self.room,

@@ -211,8 +211,14 @@ mod tests {
             travel = travel.zip_with(speed, |t, v| t + v * 0.05);
             command = c.step(travel.map(|t| (t / 2.0).round() as i64), target);
         }
-        assert!(command.right.fraction() > command.left.fraction() * 1.4, "{command:?}");
-        assert!((speed.left - 200.0).abs() < 25.0 && (speed.right - 200.0).abs() < 25.0, "{speed:?}");
+        assert!(
+            command.right.fraction() > command.left.fraction() * 1.4,
+            "{command:?}"
+        );
+        assert!(
+            (speed.left - 200.0).abs() < 25.0 && (speed.right - 200.0).abs() < 25.0,
+            "{speed:?}"
+        );
     }
 
     #[test]

@@ -311,15 +311,318 @@ impl NavigationSettings {
 pub struct WatchdogSettings {
     /// Samples may be missing for this many sample periods before the robot is stopped.
     pub stale_after_periods: u32,
+    /// A wheel commanded to move whose counter has not changed for this long is stalled (a
+    /// blocked wheel, a dead encoder).
+    pub stall_after_ms: u64,
+    /// Commands at or below this fraction of full drive may not move a wheel (friction), so they
+    /// never count towards a stall.
+    pub stall_min_command: f64,
+    /// A counter changing by more than full-drive speed × period × this factor between two
+    /// samples is garbage.
+    pub jump_margin: f64,
 }
 
 impl WatchdogSettings {
+    pub fn stall_after(&self) -> std::time::Duration {
+        std::time::Duration::from_millis(self.stall_after_ms)
+    }
+
     pub fn check(&self, c: &mut Checker) {
         if self.stale_after_periods < 2 {
             c.invalid(
                 "watchdog.stale_after_periods",
                 self.stale_after_periods,
                 "2 or more periods (one late sample is not yet a fault)",
+            );
+        }
+        if !(50..=10_000).contains(&self.stall_after_ms) {
+            c.invalid(
+                "watchdog.stall_after_ms",
+                self.stall_after_ms,
+                "50 to 10000 milliseconds",
+            );
+        }
+        c.within(
+            "watchdog.stall_min_command",
+            self.stall_min_command,
+            0.0,
+            0.5,
+            "of full drive",
+        );
+        c.within(
+            "watchdog.jump_margin",
+            self.jump_margin,
+            1.0,
+            100.0,
+            "times",
+        );
+    }
+}
+
+/// A point in room coordinates.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PointSettings {
+    pub x_mm: f64,
+    pub y_mm: f64,
+}
+
+/// One ultrasonic sensor: where it sits on the body (robot frame: x forward, y to the left of
+/// the centre point) and which way it points.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorSettings {
+    pub x_mm: f64,
+    pub y_mm: f64,
+    pub heading_deg: f64,
+}
+
+impl SensorSettings {
+    pub fn mount(&self) -> crate::relocalise::SensorMount {
+        crate::relocalise::SensorMount {
+            x_mm: self.x_mm,
+            y_mm: self.y_mm,
+            heading_rad: self.heading_deg.to_radians(),
+        }
+    }
+}
+
+/// `[ranging]`: the ultrasonic range finders on the body.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RangingSettings {
+    pub sensors: Vec<SensorSettings>,
+    /// Readings outside [min, max] are errors (too close to echo, or no echo at all).
+    pub min_range_mm: f64,
+    pub max_range_mm: f64,
+    /// A reading that takes longer is abandoned as a timeout (it never holds up anything else:
+    /// ranging runs off the control path).
+    pub read_timeout_ms: u64,
+}
+
+impl RangingSettings {
+    pub fn read_timeout(&self) -> std::time::Duration {
+        std::time::Duration::from_millis(self.read_timeout_ms)
+    }
+
+    pub fn check(&self, body_radius_mm: f64, c: &mut Checker) {
+        for (i, s) in self.sensors.iter().enumerate() {
+            let key = format!("ranging.sensors[{i}]");
+            if !(s.x_mm.is_finite() && s.y_mm.is_finite()) || s.x_mm.hypot(s.y_mm) > body_radius_mm
+            {
+                c.invalid(
+                    &key,
+                    format!("({} mm, {} mm)", s.x_mm, s.y_mm),
+                    format!("a mount on the body, within platform.body_radius_mm ({body_radius_mm} mm) of the centre"),
+                );
+            }
+            if !s.heading_deg.is_finite() {
+                c.invalid(
+                    format!("{key}.heading_deg"),
+                    s.heading_deg,
+                    "a finite angle",
+                );
+            }
+        }
+        c.positive("ranging.min_range_mm", self.min_range_mm, "millimetres");
+        if !(self.max_range_mm.is_finite() && self.max_range_mm > self.min_range_mm) {
+            c.invalid(
+                "ranging.max_range_mm",
+                self.max_range_mm,
+                "a range above ranging.min_range_mm",
+            );
+        }
+        if !(1..=5000).contains(&self.read_timeout_ms) {
+            c.invalid(
+                "ranging.read_timeout_ms",
+                self.read_timeout_ms,
+                "1 to 5000 milliseconds",
+            );
+        }
+    }
+}
+
+/// `[home]`: the cleared corner where the robot renews its absolute position (the paper's
+/// section V), and when a fix is believed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HomeSettings {
+    /// Where the two walls meet.
+    pub corner: PointSettings,
+    /// Direction of each wall from the corner (degrees from the X axis).
+    pub wall_directions_deg: [f64; 2],
+    /// Rotations (degrees, from the home heading) at which every sensor is read; one view is
+    /// enough with sensors that see both walls at once, a single sensor needs several.
+    pub views_deg: Vec<f64>,
+    /// Readings per sensor and view; outliers are rejected and a majority must agree.
+    pub readings: u32,
+    /// Readings farther than this from their median are outliers.
+    pub outlier_mm: f64,
+    /// A range disagreeing with the walls by more than this rejects the fix.
+    pub max_residual_mm: f64,
+    /// A fix moving the pose farther than this from odometry is rejected (something stands in
+    /// front of a wall, or the robot is not where it thinks).
+    pub max_correction_mm: f64,
+    pub max_correction_deg: f64,
+    /// The wheels must have been still for this long before ranges are taken.
+    pub settle_ms: u64,
+}
+
+impl HomeSettings {
+    pub fn walls(&self) -> [crate::relocalise::Wall; 2] {
+        self.wall_directions_deg.map(|d| crate::relocalise::Wall {
+            from_x_mm: self.corner.x_mm,
+            from_y_mm: self.corner.y_mm,
+            direction_rad: d.to_radians(),
+        })
+    }
+
+    pub fn bounds(&self) -> crate::relocalise::FixBounds {
+        crate::relocalise::FixBounds {
+            max_residual_mm: self.max_residual_mm,
+            max_correction_mm: self.max_correction_mm,
+            max_correction_rad: self.max_correction_deg.to_radians(),
+        }
+    }
+
+    pub fn check(&self, room: &RoomSettings, c: &mut Checker) {
+        let (x, y) = (self.corner.x_mm, self.corner.y_mm);
+        if !(x.is_finite()
+            && y.is_finite()
+            && (0.0..=room.width_mm).contains(&x)
+            && (0.0..=room.depth_mm).contains(&y))
+        {
+            c.invalid(
+                "home.corner",
+                format!("({x} mm, {y} mm)"),
+                "a point inside the room",
+            );
+        }
+        let [a, b] = self.wall_directions_deg;
+        let between = crate::pose::wrap_angle((a - b).to_radians())
+            .abs()
+            .to_degrees();
+        if !(a.is_finite() && b.is_finite()) || !(30.0..=150.0).contains(&between) {
+            c.invalid(
+                "home.wall_directions_deg",
+                format!("[{a}, {b}]"),
+                "two wall directions 30° to 150° apart (a corner)",
+            );
+        }
+        if self.views_deg.is_empty()
+            || self
+                .views_deg
+                .iter()
+                .any(|v| !(v.is_finite() && v.abs() <= 180.0))
+        {
+            c.invalid(
+                "home.views_deg",
+                format!("{:?}", self.views_deg),
+                "one or more rotations from -180 to 180 degrees",
+            );
+        }
+        if !(1..=50).contains(&self.readings) {
+            c.invalid(
+                "home.readings",
+                self.readings,
+                "1 to 50 readings per sensor and view",
+            );
+        }
+        c.positive("home.outlier_mm", self.outlier_mm, "millimetres");
+        c.positive("home.max_residual_mm", self.max_residual_mm, "millimetres");
+        c.positive(
+            "home.max_correction_mm",
+            self.max_correction_mm,
+            "millimetres",
+        );
+        c.within(
+            "home.max_correction_deg",
+            self.max_correction_deg,
+            0.0,
+            90.0,
+            "degrees",
+        );
+        if self.settle_ms > 10_000 {
+            c.invalid("home.settle_ms", self.settle_ms, "0 to 10000 milliseconds");
+        }
+    }
+}
+
+/// `[joystick]`: manual steering when the robot is lost, or on demand.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JoystickSettings {
+    /// Linux input device (`/dev/input/eventN`); without it the first device with two absolute
+    /// axes and the dead-man button is taken.
+    pub device: Option<String>,
+    /// Absolute axis codes (Linux `ABS_*`): 1 = ABS_Y (forward, pushed up is negative on most
+    /// gamepads: see `invert_forward`), 0 = ABS_X (turn).
+    pub forward_axis: u16,
+    pub turn_axis: u16,
+    pub invert_forward: bool,
+    /// Pushing the stick right turns clockwise unless inverted.
+    pub invert_turn: bool,
+    /// Key codes (Linux `BTN_*`): hold to drive (dead-man; pressing it takes control), at home
+    /// now, reset a fault, give control back to the missions.
+    pub deadman_button: u16,
+    pub at_home_button: u16,
+    pub reset_button: u16,
+    pub release_button: u16,
+    /// Deflection (of full) ignored around the centre.
+    pub dead_zone: f64,
+    /// Speed limit for manual driving near a bed.
+    pub max_speed_mm_s: f64,
+    pub max_turn_deg_s: f64,
+}
+
+impl JoystickSettings {
+    pub fn mapping(&self, wheel_base_mm: f64) -> crate::manual::StickMapping {
+        crate::manual::StickMapping {
+            dead_zone: self.dead_zone,
+            max_speed_mm_s: self.max_speed_mm_s,
+            max_turn_rad_s: self.max_turn_deg_s.to_radians(),
+            wheel_base_mm,
+        }
+    }
+
+    pub fn check(&self, c: &mut Checker) {
+        c.within(
+            "joystick.dead_zone",
+            self.dead_zone,
+            0.0,
+            0.9,
+            "of full deflection",
+        );
+        c.within(
+            "joystick.max_speed_mm_s",
+            self.max_speed_mm_s,
+            1.0,
+            500.0,
+            "mm/s",
+        );
+        c.within(
+            "joystick.max_turn_deg_s",
+            self.max_turn_deg_s,
+            1.0,
+            90.0,
+            "degrees per second",
+        );
+        let buttons = [
+            ("joystick.deadman_button", self.deadman_button),
+            ("joystick.at_home_button", self.at_home_button),
+            ("joystick.reset_button", self.reset_button),
+            ("joystick.release_button", self.release_button),
+        ];
+        for (i, (key, code)) in buttons.iter().enumerate() {
+            if buttons[..i].iter().any(|(_, other)| other == code) {
+                c.invalid(*key, code, "a button no other joystick action uses");
+            }
+        }
+        if self.forward_axis == self.turn_axis {
+            c.invalid(
+                "joystick.turn_axis",
+                self.turn_axis,
+                "an axis other than joystick.forward_axis",
             );
         }
     }

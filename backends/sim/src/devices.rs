@@ -5,12 +5,18 @@
 //! controller asks for, and the bumper watcher sleeps for as long as contact is provably
 //! impossible instead of polling every physics step.
 
+use crate::faults::{Faults, ScheduledFault, SimFault};
+use crate::ranging::{Echo, Rangers};
+use crate::settings::SimRangingSettings;
 use crate::world::SimWorld;
 use async_trait::async_trait;
 use bedside_runtime::hal::{
-    BumperState, Bumpers, CounterReading, DriveCommand, HalResult, WheelCounters, WheelMotors,
+    BumperState, Bumpers, CounterReading, DeviceRole, DriveCommand, ErrorKind, HalError, HalResult,
+    Range, RangeFinders, WheelCounters, WheelMotors,
 };
 use bedside_runtime::pose::Pose;
+use bedside_runtime::relocalise::SensorMount;
+use bedside_runtime::settings::RangingSettings;
 use bedside_runtime::wheels::WheelPair;
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Duration;
@@ -26,6 +32,27 @@ struct Shared {
     world: SimWorld,
     /// Tokio time at which the world's sim time was zero.
     epoch: Instant,
+    faults: Faults,
+    rangers: Rangers,
+}
+
+impl Shared {
+    /// The bumpers as the runtime sees them: the world's switches and any injected press.
+    fn bumpers(&self) -> BumperState {
+        BumperState {
+            closed_mask: self.world.bumpers().closed_mask
+                | self.faults.pressed_bumpers(self.world.time()),
+        }
+    }
+}
+
+/// The hardware beyond the world's physics: range finders and scheduled faults.
+#[derive(Debug, Clone, Default)]
+pub struct SimExtras {
+    /// Range finder mounts and limits (`[ranging]`); `None`: no range finders.
+    pub ranging: Option<RangingSettings>,
+    pub ranging_noise: SimRangingSettings,
+    pub faults: Vec<ScheduledFault>,
 }
 
 /// What every device holds: the world, and the signal that its command or obstacles changed
@@ -40,10 +67,15 @@ impl Link {
     /// Runs `f` on the world advanced to `now`. A poisoned lock is taken over: the world is
     /// plain data, valid after any panic in a caller's closure.
     fn at<R>(&self, now: Instant, f: impl FnOnce(&mut SimWorld) -> R) -> R {
+        self.shared_at(now, |shared| f(&mut shared.world))
+    }
+
+    /// Like [`Link::at`], with the faults and range finders too.
+    fn shared_at<R>(&self, now: Instant, f: impl FnOnce(&mut Shared) -> R) -> R {
         let mut shared = self.shared.lock().unwrap_or_else(PoisonError::into_inner);
         let elapsed = now.saturating_duration_since(shared.epoch);
         shared.world.advance_to(elapsed);
-        f(&mut shared.world)
+        f(&mut shared)
     }
 
     fn with<R>(&self, f: impl FnOnce(&mut SimWorld) -> R) -> R {
@@ -60,7 +92,19 @@ pub struct Simulator {
 impl Simulator {
     /// Starts the world's clock now: its sim time zero is the current tokio instant.
     pub fn new(world: SimWorld) -> Self {
+        Self::with_extras(world, SimExtras::default())
+    }
+
+    /// Starts the world's clock now, with range finders and scheduled faults.
+    pub fn with_extras(world: SimWorld, extras: SimExtras) -> Self {
+        let sensors: Vec<SensorMount> = extras
+            .ranging
+            .as_ref()
+            .map(|r| r.sensors.iter().map(|s| s.mount()).collect())
+            .unwrap_or_default();
         let shared = Shared {
+            faults: Faults::new(extras.faults, world.counts()),
+            rangers: Rangers::new(sensors, &extras.ranging_noise),
             world,
             epoch: Instant::now(),
         };
@@ -92,6 +136,14 @@ impl Simulator {
         }
     }
 
+    /// The ultrasonic range finders of `[ranging]` (none without it).
+    pub fn range_finders(&self, settings: Option<&RangingSettings>) -> SimRangeFinders {
+        SimRangeFinders {
+            link: self.link.clone(),
+            limits: settings.map(|r| (r.min_range_mm, r.max_range_mm)),
+        }
+    }
+
     pub fn handle(&self) -> SimHandle {
         SimHandle {
             link: self.link.clone(),
@@ -108,8 +160,17 @@ pub struct SimCounters {
 #[async_trait]
 impl WheelCounters for SimCounters {
     async fn read(&mut self) -> HalResult<CounterReading> {
+        let delay = self
+            .link
+            .shared_at(Instant::now(), |s| s.faults.counter_delay(s.world.time()));
+        if !delay.is_zero() {
+            tokio::time::sleep(delay).await;
+        }
         let taken_at = Instant::now();
-        let counts = self.link.at(taken_at, |w| w.counts());
+        let counts = self.link.shared_at(taken_at, |s| {
+            let (truth, t) = (s.world.counts(), s.world.time());
+            s.faults.read_counters(truth, t)
+        })?;
         Ok(CounterReading { counts, taken_at })
     }
 }
@@ -125,7 +186,20 @@ impl WheelMotors for SimMotors {
     /// Advances under the old command up to now, then switches: a command acts from the instant
     /// it is given.
     async fn command(&mut self, command: WheelPair<DriveCommand>) -> HalResult<()> {
-        self.link.with(|w| w.set_command(command));
+        let silent = self.link.shared_at(Instant::now(), |s| {
+            let silent = s.faults.drive_silent(s.world.time());
+            // A silent drive's own command watchdog brings it to zero drive.
+            s.world.set_command(if silent {
+                WheelPair::splat(DriveCommand::STOP)
+            } else {
+                command
+            });
+            silent
+        });
+        self.link.changed.notify_waiters();
+        if silent {
+            return Err(Faults::silent_drive_error());
+        }
         tracing::trace!(
             left = command.left.fraction(),
             right = command.right.fraction(),
@@ -147,7 +221,7 @@ pub struct SimBumpers {
 #[async_trait]
 impl Bumpers for SimBumpers {
     async fn state(&mut self) -> HalResult<BumperState> {
-        self.last = self.link.with(|w| w.bumpers());
+        self.last = self.link.shared_at(Instant::now(), |s| s.bumpers());
         Ok(self.last)
     }
 
@@ -160,11 +234,11 @@ impl Bumpers for SimBumpers {
             // Registered before the world is read, so a command given in between still wakes us.
             let mut notified = std::pin::pin!(changed.notified());
             notified.as_mut().enable();
-            let (state, bound, step) = self.link.with(|w| {
+            let (state, bound, step) = self.link.shared_at(Instant::now(), |s| {
                 (
-                    w.bumpers(),
-                    w.time_until_possible_contact_change(),
-                    w.step(),
+                    s.bumpers(),
+                    s.world.time_until_possible_contact_change(),
+                    s.world.step(),
                 )
             });
             if state != self.last {
@@ -179,6 +253,62 @@ impl Bumpers for SimBumpers {
                     () = &mut notified => {}
                 },
             }
+        }
+    }
+}
+
+/// The ultrasonic range finders, read against the world's true pose.
+#[derive(Debug)]
+pub struct SimRangeFinders {
+    link: Link,
+    /// Valid readings lie in [min, max] (mm); `None`: no `[ranging]`, no sensors.
+    limits: Option<(f64, f64)>,
+}
+
+/// How long one simulated ping takes: sound's round trip over the longest range, roughly.
+const PING: Duration = Duration::from_millis(25);
+
+#[async_trait]
+impl RangeFinders for SimRangeFinders {
+    fn sensor_count(&self) -> usize {
+        match self.limits {
+            Some(_) => self.link.shared_at(Instant::now(), |s| s.rangers.count()),
+            None => 0,
+        }
+    }
+
+    async fn read(&mut self, sensor: usize) -> HalResult<Range> {
+        let error =
+            |kind, message: String| HalError::new(DeviceRole::RangeFinders, "sim", kind, message);
+        let count = self.sensor_count();
+        if sensor >= count {
+            return Err(error(
+                ErrorKind::NotConnected,
+                format!("no range finder {sensor} (there are {count})"),
+            ));
+        }
+        tokio::time::sleep(PING).await;
+        let taken_at = Instant::now();
+        let echo = self.link.shared_at(taken_at, |s| {
+            let pose = s.world.true_pose();
+            let Shared { world, rangers, .. } = s;
+            rangers.read(world.obstacles(), &pose, sensor)
+        });
+        let (min, max) = self.limits.unwrap_or((0.0, f64::INFINITY));
+        match echo {
+            Echo::Range(d) if (min..=max).contains(&d) => Ok(Range {
+                sensor,
+                distance_mm: d,
+                taken_at,
+            }),
+            Echo::Range(d) => Err(error(
+                ErrorKind::InvalidData,
+                format!("range finder {sensor}: {d:.0} mm is outside {min}..{max} mm"),
+            )),
+            Echo::Silent => Err(error(
+                ErrorKind::Timeout,
+                format!("range finder {sensor}: no echo"),
+            )),
         }
     }
 }
@@ -211,8 +341,31 @@ impl SimHandle {
         self.link.with(|w| w.path_length_mm())
     }
 
+    /// The bumpers as the runtime reads them (contacts and injected presses).
     pub fn bumpers(&self) -> BumperState {
-        self.link.with(|w| w.bumpers())
+        self.link.shared_at(Instant::now(), |s| s.bumpers())
+    }
+
+    /// Injects a fault now; it replaces any fault of the same kind on the same part.
+    pub fn inject(&self, fault: SimFault) {
+        tracing::info!(?fault, "sim fault injected");
+        self.link
+            .shared_at(Instant::now(), |s| s.faults.inject(fault));
+        self.link.changed.notify_waiters();
+    }
+
+    /// Clears the injected fault on the part `fault` names (scheduled faults run their course).
+    pub fn clear(&self, fault: SimFault) {
+        tracing::info!(?fault, "sim fault cleared");
+        self.link
+            .shared_at(Instant::now(), |s| s.faults.clear(&fault));
+        self.link.changed.notify_waiters();
+    }
+
+    pub fn clear_faults(&self) {
+        self.link
+            .shared_at(Instant::now(), |s| s.faults.clear_all());
+        self.link.changed.notify_waiters();
     }
 
     /// Runs `f` on the world at the current time, then wakes the bumper watcher, since `f` may

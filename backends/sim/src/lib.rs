@@ -13,13 +13,20 @@
 
 mod contact;
 mod devices;
+pub mod faults;
 mod motor;
+mod ranging;
 pub mod settings;
 #[cfg(test)]
 mod testing;
 mod world;
 
 pub use contact::SECTORS as BUMPER_SECTORS;
-pub use devices::{SimBumpers, SimCounters, SimHandle, SimMotors, Simulator};
-pub use settings::{BoxSettings, LoadKind, LoadSettings, SimSettings, SlipSettings};
+pub use devices::{
+    SimBumpers, SimCounters, SimExtras, SimHandle, SimMotors, SimRangeFinders, Simulator,
+};
+pub use faults::{ScheduledFault, SimFault};
+pub use settings::{
+    BoxSettings, LoadKind, LoadSettings, SimRangingSettings, SimSettings, SlipSettings,
+};
 pub use world::SimWorld;

@@ -37,6 +37,34 @@ pub struct SimSettings {
     /// Random wheel slip; `None`: the wheels roll without slipping.
     #[serde(default)]
     pub slip: Option<SlipSettings>,
+    /// Noise and dropouts of the simulated range finders (their mounts are `[ranging]`).
+    #[serde(default)]
+    pub ranging: SimRangingSettings,
+    /// Faults injected at given times into the run (README: the fault matrix).
+    #[serde(default)]
+    pub faults: Vec<crate::faults::ScheduledFault>,
+}
+
+/// `[sim.ranging]`: how the simulated ultrasonic sensors err.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimRangingSettings {
+    /// Standard deviation of each reading (mm).
+    pub noise_mm: f64,
+    /// Probability that a reading gets no echo.
+    pub dropout: f64,
+    pub seed: u64,
+}
+
+impl Default for SimRangingSettings {
+    /// A good sensor on a flat wall: 2 mm of noise, one reading in twenty lost.
+    fn default() -> Self {
+        Self {
+            noise_mm: 2.0,
+            dropout: 0.05,
+            seed: 1,
+        }
+    }
 }
 
 /// Random slip of the wheels on the floor: in every physics sub-step each wheel's contact point
@@ -198,6 +226,8 @@ impl SimSettings {
             boxes: Vec::new(),
             loads: Vec::new(),
             slip: None,
+            ranging: SimRangingSettings::default(),
+            faults: Vec::new(),
         }
     }
 
@@ -234,6 +264,23 @@ impl SimSettings {
             if !start.heading_deg.is_finite() {
                 c.invalid("sim.start.heading_deg", start.heading_deg, "a finite angle");
             }
+        }
+        c.within(
+            "sim.ranging.noise_mm",
+            self.ranging.noise_mm,
+            0.0,
+            500.0,
+            "millimetres",
+        );
+        c.within(
+            "sim.ranging.dropout",
+            self.ranging.dropout,
+            0.0,
+            1.0,
+            "probability",
+        );
+        for (i, f) in self.faults.iter().enumerate() {
+            f.check(&format!("sim.faults[{i}]"), c);
         }
         for (i, b) in self.boxes.iter().enumerate() {
             check_box(b, &format!("sim.boxes[{i}]"), room, c);

@@ -224,6 +224,11 @@ impl SimWorld {
         self.pose
     }
 
+    /// The room and its boxes (for the simulated range finders).
+    pub(crate) fn obstacles(&self) -> &Obstacles {
+        &self.obstacles
+    }
+
     /// Rim speed of each wheel at the nominal radius: what the encoders would report.
     pub fn wheel_speeds_mm_s(&self) -> WheelPair<f64> {
         self.wheels.map(|w| w.speed_rad_s * self.nominal_radius_mm)
