@@ -5,10 +5,10 @@
 //! `bedside_runtime::hal` for the roles it serves, add a variant to [`BackendName`], and open it in
 //! [`open`]. The simulator is the default for every role.
 
-use bedside_runtime::hal::{Bumpers, WheelCounters, WheelMotors};
+use bedside_runtime::hal::{Bumpers, Joystick, RangeFinders, WheelCounters, WheelMotors};
 use bedside_runtime::pose::Pose;
 use bedside_runtime::settings::Checker;
-use bedside_sim::{SimHandle, SimWorld, Simulator};
+use bedside_sim::{SimExtras, SimHandle, SimWorld, Simulator};
 use bedside_socketcan::{OdriveDevices, OdriveSettings, candump::CanLog};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -46,11 +46,27 @@ pub struct BackendSettings {
     pub motors: BackendName,
     #[serde(default)]
     pub bumpers: BackendName,
+    /// The ultrasonic range finders used for home re-localisation.
+    #[serde(default)]
+    pub range_finders: BackendName,
+    /// Manual steering; without it there is no joystick (the API still says "at home").
+    #[serde(default)]
+    pub joystick: Option<JoystickBackend>,
+}
+
+/// Where joystick events come from.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum JoystickBackend {
+    /// A Linux input device through evdev (`[joystick] device`, or found by capability).
+    Evdev,
+    /// A recording replayed from the start (JSON lines, see `bedside joystick record`).
+    Script { path: String },
 }
 
 impl BackendSettings {
     pub fn uses_sim(&self) -> bool {
-        [self.counters, self.motors, self.bumpers].contains(&BackendName::Sim)
+        [self.counters, self.motors, self.bumpers, self.range_finders].contains(&BackendName::Sim)
     }
 
     /// Whether a role runs on real time and a real bus (no paused clock, no `--fast`).
@@ -63,6 +79,13 @@ impl BackendSettings {
     pub fn check_odrive(&self, odrive: Option<&OdriveSettings>, c: &mut Checker) {
         if !self.uses_odrive() {
             return;
+        }
+        if self.range_finders == BackendName::OdriveCan {
+            c.invalid(
+                "backend.range_finders",
+                "\"odrive-can\"",
+                "a range finder backend (\"sim\"): ODrive drives have no range finders",
+            );
         }
         if self.bumpers == BackendName::OdriveCan {
             c.invalid(
@@ -94,6 +117,8 @@ pub struct Devices {
     pub counters: Box<dyn WheelCounters>,
     pub motors: Box<dyn WheelMotors>,
     pub bumpers: Box<dyn Bumpers>,
+    pub range_finders: Box<dyn RangeFinders>,
+    pub joystick: Option<Box<dyn Joystick>>,
 }
 
 /// Opened backends: the devices, and the simulator's ground truth when it is in use.
@@ -120,6 +145,10 @@ pub enum BackendError {
     OdriveBumpers,
     #[error(transparent)]
     Odrive(#[from] bedside_socketcan::OpenError),
+    #[error("the ODrive CAN backend has no range finders: choose another range finder backend")]
+    OdriveRangeFinders,
+    #[error("joystick: {0}")]
+    Joystick(String),
 }
 
 /// The pose the robot starts in: the `home` place (validation guarantees it exists).
@@ -176,7 +205,12 @@ fn assemble(config: &BedsideConfig, odrive: Option<OdriveDevices>) -> Result<Ope
             .start
             .map_or_else(|| start_pose(config), |p| p.pose());
         let world = SimWorld::new(settings, &config.platform, &config.room, start);
-        Some(Simulator::new(world))
+        let extras = SimExtras {
+            ranging: Some(config.ranging.clone()),
+            ranging_noise: settings.ranging,
+            faults: settings.faults.clone(),
+        };
+        Some(Simulator::with_extras(world, extras))
     } else {
         None
     };
@@ -200,6 +234,17 @@ fn assemble(config: &BedsideConfig, odrive: Option<OdriveDevices>) -> Result<Ope
         // Validation refuses this too; a bumper-less robot must not pass silently.
         BackendName::OdriveCan => return Err(BackendError::OdriveBumpers),
     };
+    let range_finders: Box<dyn RangeFinders> = match config.backend.range_finders {
+        BackendName::Sim => Box::new(sim_device()?.range_finders(Some(&config.ranging))),
+        BackendName::OdriveCan => return Err(BackendError::OdriveRangeFinders),
+    };
+    let joystick = match &config.backend.joystick {
+        None => None,
+        Some(JoystickBackend::Script { path }) => Some(script_joystick(path)?),
+        Some(JoystickBackend::Evdev) => {
+            Some(crate::joystick::open_evdev(&config.joystick).map_err(BackendError::Joystick)?)
+        }
+    };
     // The simulator's ground truth means something only when its motors move its world.
     let truth = (config.backend.motors == BackendName::Sim)
         .then(|| sim.as_ref().map(Simulator::handle))
@@ -209,7 +254,19 @@ fn assemble(config: &BedsideConfig, odrive: Option<OdriveDevices>) -> Result<Ope
             counters,
             motors,
             bumpers,
+            range_finders,
+            joystick,
         },
         sim: truth,
     })
+}
+
+fn script_joystick(path: &str) -> Result<Box<dyn Joystick>, BackendError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| BackendError::Joystick(format!("cannot read {path}: {e}")))?;
+    let events = bedside_runtime::joystick::parse_script(&text)
+        .map_err(|e| BackendError::Joystick(format!("{path}: {e}")))?;
+    Ok(Box::new(bedside_runtime::joystick::ScriptedJoystick::new(
+        events,
+    )))
 }

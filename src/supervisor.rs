@@ -3,28 +3,38 @@
 
 use crate::backends::{Devices, start_pose};
 use crate::settings::BedsideConfig;
-use bedside_mission::{MissionHandle, MissionStore, QueueConfig, spawn_mission_queue};
-use bedside_runtime::actors::motion::{MotionHandle, spawn_motion};
+use bedside_mission::{MissionHandle, MissionStore, QueueConfig, QueueLinks, spawn_mission_queue};
+use bedside_runtime::actors::condition_channel;
+use bedside_runtime::actors::modes::{ModeHandle, ModeWiring, spawn_modes};
+use bedside_runtime::actors::motion::{MotionChecks, MotionHandle, spawn_motion};
 use bedside_runtime::actors::odometer::{OdometerHandle, spawn_odometer};
-use bedside_runtime::actors::sampler::{SamplerHandle, sample_channel, spawn_sampler};
+use bedside_runtime::actors::relocaliser::{
+    RelocaliserConfig, RelocaliserHandle, spawn_relocaliser,
+};
+use bedside_runtime::actors::sampler::{
+    SamplerChecks, SamplerHandle, sample_channel, spawn_sampler,
+};
 use bedside_runtime::actors::watchdog::{WatchdogConfig, WatchdogHandle, spawn_watchdog};
 use bedside_runtime::controller::ControllerParams;
+use bedside_runtime::joystick::JoystickMapper;
+use bedside_runtime::navigate::Navigator;
+use bedside_runtime::plausibility::{JumpLimit, StallMonitor};
 use std::time::Duration;
 use tokio::task::JoinSet;
 
 /// How long shutdown waits for the motion actor to confirm the motors are stopped.
 const STOP_CONFIRM_TIMEOUT: Duration = Duration::from_secs(1);
 
-/// A running robot: the handles of its actors.
-///
-/// Home re-localisation and the joystick fallback are wired here too when they exist (they are
-/// later work): re-localisation sends fixes through [`OdometerHandle::fix`], the joystick drives
-/// through the motion actor so the watchdog still applies.
+/// A running robot: the handles of its actors. Re-localisation sends its fixes through
+/// [`OdometerHandle::fix`]; the joystick drives through the motion actor, so the watchdog
+/// applies to manual driving too.
 pub struct Robot {
     pub sampler: SamplerHandle,
     pub odometer: OdometerHandle,
     pub watchdog: WatchdogHandle,
     pub motion: MotionHandle,
+    pub relocaliser: RelocaliserHandle,
+    pub modes: ModeHandle,
     pub missions: MissionHandle,
     tasks: JoinSet<&'static str>,
 }
@@ -105,10 +115,34 @@ impl Robot {
         let watchdog_config = WatchdogConfig {
             stale_after: period * config.watchdog.stale_after_periods,
         };
-        let (watchdog, task) = spawn_watchdog(watchdog_config, devices.bumpers, sample_rx.clone());
+        // The conditions the sampler and the motion actor observe, which the watchdog consults
+        // before a reset: made first, like the samples, so the watchdog can hold them.
+        let (counters_condition, counters_seen) = condition_channel();
+        let (drives_condition, drives_seen) = condition_channel();
+        let (watchdog, task) = spawn_watchdog(
+            watchdog_config,
+            devices.bumpers,
+            sample_rx.clone(),
+            vec![counters_seen, drives_seen],
+        );
         track(&mut tasks, "watchdog", task);
-        let (sampler, task) =
-            spawn_sampler(devices.counters, period, watchdog.reporter(), sample_tx);
+        let platform = &config.platform;
+        let sampler_checks = SamplerChecks {
+            jump: JumpLimit::new(
+                platform.full_command_speed_mm_s,
+                period,
+                platform.mm_per_pulse,
+                config.watchdog.jump_margin,
+            ),
+            condition: counters_condition,
+        };
+        let (sampler, task) = spawn_sampler(
+            devices.counters,
+            period,
+            watchdog.reporter(),
+            sampler_checks,
+            sample_tx,
+        );
         track(&mut tasks, "sampler", task);
         let (odometer, task) = spawn_odometer(
             config.platform.geometry(),
@@ -117,14 +151,47 @@ impl Robot {
         );
         track(&mut tasks, "odometer", task);
         let params = ControllerParams::new(&config.controller, &config.platform, period);
+        let motion_checks = MotionChecks {
+            stall: StallMonitor::new(
+                config.watchdog.stall_after(),
+                config.watchdog.stall_min_command,
+            ),
+            condition: drives_condition,
+        };
         let (motion, task) = spawn_motion(
             params,
             devices.motors,
             sampler.subscribe(),
             watchdog.subscribe(),
             watchdog.reporter(),
+            motion_checks,
         );
         track(&mut tasks, "motion", task);
+        let navigator = Navigator {
+            geometry: config.platform.geometry(),
+            motion: motion.clone(),
+            odometer: odometer.clone(),
+            tolerance: config.navigation.tolerance(),
+        };
+        let (relocaliser, task) =
+            spawn_relocaliser(relocaliser_config(config), devices.range_finders, navigator);
+        track(&mut tasks, "relocaliser", task);
+        let joystick = devices.joystick.map(|device| {
+            let mapper =
+                JoystickMapper::new(config.joystick.clone(), config.platform.wheel_base_mm);
+            (device, mapper)
+        });
+        let (modes, task) = spawn_modes(ModeWiring {
+            motion: motion.clone(),
+            watchdog: watchdog.clone(),
+            relocaliser: relocaliser.clone(),
+            joystick,
+        });
+        track(&mut tasks, "modes", task);
+        let links = QueueLinks {
+            mode: modes.subscribe(),
+            relocaliser: Some(relocaliser.clone()),
+        };
         let queue = QueueConfig {
             geometry: config.platform.geometry(),
             tolerance: config.navigation.tolerance(),
@@ -135,7 +202,7 @@ impl Robot {
             home_policy: config.missions.home_policy(),
         };
         let (missions, task) =
-            match spawn_mission_queue(queue, store, motion.clone(), odometer.clone()) {
+            match spawn_mission_queue(queue, store, motion.clone(), odometer.clone(), links) {
                 Ok(spawned) => spawned,
                 Err(e) => {
                     // Nothing has moved yet; stop what was started, motors first.
@@ -150,6 +217,8 @@ impl Robot {
             odometer,
             watchdog,
             motion,
+            relocaliser,
+            modes,
             missions,
             tasks,
         })
@@ -178,5 +247,22 @@ impl Robot {
         }
         self.tasks.shutdown().await;
         ShutdownReport { motors_stopped }
+    }
+}
+
+/// How home re-localisation is done, from `[home]` and `[ranging]`.
+fn relocaliser_config(config: &BedsideConfig) -> RelocaliserConfig {
+    let home = &config.home;
+    RelocaliserConfig {
+        home: start_pose(config),
+        walls: home.walls(),
+        sensors: config.ranging.sensors.iter().map(|s| s.mount()).collect(),
+        views_rad: home.views_deg.iter().map(|d| d.to_radians()).collect(),
+        readings: home.readings,
+        outlier_mm: home.outlier_mm,
+        bounds: home.bounds(),
+        read_timeout: config.ranging.read_timeout(),
+        settle: Duration::from_millis(home.settle_ms),
+        max_range_mm: config.ranging.max_range_mm,
     }
 }

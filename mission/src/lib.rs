@@ -20,7 +20,7 @@ pub mod store;
 pub use book::MissionRecord;
 pub use mission::{Confirmation, Mission, MissionError, MissionId, MissionState, Priority, Target};
 pub use queue::{
-    MissionEvent, MissionHandle, POSITION_UNKNOWN, QueueConfig, QueueState, Restored,
+    MissionEvent, MissionHandle, POSITION_UNKNOWN, QueueConfig, QueueLinks, QueueState, Restored,
     spawn_mission_queue,
 };
 pub use routes::{RouteMap, RouteSettings, WaypointSettings};

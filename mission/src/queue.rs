@@ -9,7 +9,13 @@
 //! **After a restart.** On a database on which a mission has ever started, the robot may be
 //! anywhere (the odometer starts at `home` in a new process). A mission that was active is marked
 //! interrupted, the queued ones keep their order, and the queue stays paused — motion is refused —
-//! until the pose is confirmed ([`MissionHandle::confirm_pose`]) or, later, re-localised.
+//! until the pose is confirmed ([`MissionHandle::confirm_pose`]) or re-localised.
+//!
+//! **Lost, or in manual control.** The queue watches the runtime's [`Mode`]: while the robot is
+//! lost or the joystick has control it holds its missions — an active one goes back to the head
+//! of the queue, none starts — and it resumes by itself when the mode is autonomous again (a
+//! re-localisation succeeded, or the joystick gave control back). A home mission whose
+//! re-localisation fails fails, and the robot is lost.
 
 use crate::book::{MissionBook, MissionRecord};
 use crate::mission::{Confirmation, Mission, MissionError, MissionId, MissionState, Priority};
@@ -20,7 +26,9 @@ use crate::settings::ConfirmBy;
 use crate::store::{AsyncStore, MissionStore};
 use bedside_runtime::actors::motion::{MotionEvent, MotionHandle};
 use bedside_runtime::actors::odometer::{OdometerHandle, PoseEstimate};
+use bedside_runtime::actors::relocaliser::RelocaliserHandle;
 use bedside_runtime::geometry::Geometry;
+use bedside_runtime::mode::Mode;
 use bedside_runtime::navigate::{Navigator, Tolerance};
 use bedside_runtime::pose::{Pose, wrap_angle};
 use bedside_runtime::settings::Places;
@@ -266,10 +274,22 @@ enum PauseCause {
     Requested,
     Failure,
     PositionUnknown,
+    /// The robot is lost or in manual control: lifted when the mode is autonomous again.
+    Mode,
+}
+
+/// What the queue hears from the rest of the runtime besides motion and odometry.
+#[derive(Debug, Clone)]
+pub struct QueueLinks {
+    /// The runtime's mode: missions are held while it is lost or manual.
+    pub mode: watch::Receiver<Mode>,
+    /// Re-localises at the end of a home mission; `None`: a home mission only goes home.
+    pub relocaliser: Option<RelocaliserHandle>,
 }
 
 struct QueueActor {
     config: QueueConfig,
+    links: QueueLinks,
     routes: Arc<RouteMap>,
     motion: MotionHandle,
     odometer: OdometerHandle,
@@ -289,6 +309,7 @@ pub fn spawn_mission_queue(
     store: MissionStore,
     motion: MotionHandle,
     odometer: OdometerHandle,
+    links: QueueLinks,
 ) -> Result<(MissionHandle, JoinHandle<()>), MissionError> {
     let storage = |e: crate::store::StoreError| MissionError::Storage(e.to_string());
     let mut store = store;
@@ -319,8 +340,10 @@ pub fn spawn_mission_queue(
         missions: 0,
         odometry_at_home_mm: odometer.estimate().distance_since_fix_mm,
     };
+    let mut mode = links.mode.clone();
     let mut actor = QueueActor {
         config,
+        links,
         routes,
         motion,
         odometer,
@@ -373,6 +396,13 @@ pub fn spawn_mission_queue(
                     Some(request) => actor.on_request(request, &mut active).await,
                     None => break,
                 },
+                changed = mode.changed() => {
+                    if changed.is_err() {
+                        break;
+                    }
+                    let now = mode.borrow_and_update().clone();
+                    actor.on_mode(now, &mut active).await;
+                }
             }
         }
         if active.is_some() {
@@ -437,8 +467,11 @@ impl QueueActor {
                 let _ = reply.send(Ok(()));
             }
             Request::Resume(reply) => {
+                let mode = self.links.mode.borrow().clone();
                 let answer = if self.pause_cause == Some(PauseCause::PositionUnknown) {
                     Err(MissionError::PositionUnknown(POSITION_UNKNOWN.into()))
+                } else if mode.holds_missions() {
+                    Err(MissionError::PositionUnknown(held_by(&mode)))
                 } else {
                     self.resume();
                     Ok(())
@@ -574,8 +607,30 @@ impl QueueActor {
         }
     }
 
+    /// Holds the missions while the mode does, and lets them go when it no longer does.
+    async fn on_mode(&mut self, mode: Mode, active: &mut Option<Active>) {
+        if mode.holds_missions() {
+            if let Some(a) = active.take() {
+                // Dropping the run abandons its plan; the mission goes back to the head of the
+                // queue, to run again from its first step.
+                let id = a.id;
+                drop(a);
+                let _ = self.motion.halt().await;
+                tracing::info!(%id, "active mission held: queued again");
+                self.commit(id, |r| r.set_state(MissionState::Queued)).await;
+            }
+            if self.pause_cause != Some(PauseCause::Mode) {
+                self.pause(PauseCause::Mode, held_by(&mode));
+            }
+        } else if mode == Mode::Autonomous && self.pause_cause == Some(PauseCause::Mode) {
+            self.resume();
+        }
+    }
+
     async fn start_next(&mut self) -> Option<Active> {
-        if *self.state.borrow() != QueueState::Running {
+        if *self.state.borrow() != QueueState::Running
+            || !self.links.mode.borrow().allows_missions()
+        {
             return None;
         }
         let mut id = self.book.next_queued()?;
@@ -628,6 +683,7 @@ impl QueueActor {
             routes: self.routes.clone(),
             confirm_by: self.config.confirm_by,
             load_dwell: self.config.load_dwell,
+            relocaliser: self.links.relocaliser.clone(),
             events: self.events.clone(),
             progress: progress_tx,
             waiting: waiting_tx,
@@ -659,6 +715,19 @@ impl QueueActor {
                     self.since_home.missions += 1;
                 }
                 MissionState::Done
+            }
+            Err(RunFailure::Lost(reason)) => {
+                self.record_end(id, None);
+                self.since_home.missions += 1;
+                self.pause(
+                    PauseCause::Mode,
+                    format!(
+                        "mission {id}: lost ({reason}): steer the robot home and say it is at home"
+                    ),
+                );
+                MissionState::Failed {
+                    reason: format!("lost: {reason}"),
+                }
             }
             Err(RunFailure::Halted { during }) => {
                 self.record_end(id, None);
@@ -707,5 +776,16 @@ impl QueueActor {
             tracing::info!(%id, state = ?record.state, "mission finished");
             let _ = self.events.send(MissionEvent::Finished(record));
         }
+    }
+}
+
+/// Why the mode holds the missions, as the pause reason.
+fn held_by(mode: &Mode) -> String {
+    match mode {
+        Mode::Lost { reason } => format!(
+            "the robot is lost ({reason}): steer it home with the joystick and say it is at home"
+        ),
+        Mode::Manual { .. } => "the joystick has control".to_string(),
+        other => format!("mode {other:?}"),
     }
 }

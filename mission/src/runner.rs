@@ -9,6 +9,7 @@ use crate::queue::MissionEvent;
 use crate::routes::RouteMap;
 use crate::settings::ConfirmBy;
 use bedside_runtime::actors::motion::{MotionError, MotionEvent};
+use bedside_runtime::actors::relocaliser::{Prior, RelocaliserHandle};
 use bedside_runtime::navigate::Navigator;
 use bedside_runtime::planner::Goal;
 use bedside_runtime::pose::Pose;
@@ -24,6 +25,8 @@ pub(crate) enum RunFailure {
     /// The motors were halted under it — the runtime is shutting down — during this step: the
     /// mission did not fail, it was interrupted.
     Halted { during: String },
+    /// Re-localisation failed: the robot is lost.
+    Lost(String),
 }
 
 /// What a finished run reports.
@@ -40,6 +43,8 @@ pub(crate) struct StepRunner {
     pub routes: Arc<RouteMap>,
     pub confirm_by: ConfirmBy,
     pub load_dwell: Duration,
+    /// Fixes the pose at home; `None`: a home mission only drives home.
+    pub relocaliser: Option<RelocaliserHandle>,
     pub events: broadcast::Sender<MissionEvent>,
     pub progress: watch::Sender<MissionState>,
     /// What the mission waits to have confirmed right now, for the queue to check a confirm
@@ -84,9 +89,14 @@ impl StepRunner {
                     commanded = Some(to);
                 }
                 MissionStep::Confirm { what, .. } => self.confirmed(what).await,
-                // Re-localisation proper (ultrasonic ranging at home) is a later issue; the
-                // visit itself is what the home policy counts.
-                MissionStep::Relocalise => {}
+                MissionStep::Relocalise => {
+                    if let Some(relocaliser) = &self.relocaliser {
+                        relocaliser
+                            .relocalise(Prior::Odometry)
+                            .await
+                            .map_err(|e| RunFailure::Lost(e.to_string()))?;
+                    }
+                }
             }
         }
         Ok(RunOutcome { commanded })

@@ -15,6 +15,7 @@ pub mod actors;
 pub mod controller;
 pub mod geometry;
 pub mod hal;
+pub mod joystick;
 pub mod manual;
 pub mod mode;
 pub mod navigate;

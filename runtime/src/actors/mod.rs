@@ -14,14 +14,17 @@
 //!  missions ──mpsc<Execute{plan}>──▶ motion ──oneshot<outcome>──▶ missions
 //! ```
 
+pub mod modes;
 pub mod motion;
 pub mod odometer;
+pub mod relocaliser;
 pub mod sampler;
 pub mod watchdog;
 
 use crate::hal::{BumperState, HalError};
-use crate::wheels::WheelPair;
+use crate::wheels::{Wheel, WheelPair};
 use serde::Serialize;
+use tokio::sync::watch;
 use tokio::time::Instant;
 
 /// Both counters, sampled together, as published by the sampler.
@@ -47,6 +50,27 @@ pub enum Fault {
     StaleSamples { age_ms: u64 },
     #[error("emergency stop requested: {reason}")]
     EmergencyStop { reason: String },
+    #[error(
+        "the {wheel} wheel is driven but its counter has not changed for {stalled_ms} ms (stall or dead encoder)"
+    )]
+    EncoderStall { wheel: Wheel, stalled_ms: u64 },
+    #[error(
+        "the {wheel} counter jumped by {pulses} pulses in one sample (at most {limit} possible): garbage"
+    )]
+    CounterJump {
+        wheel: Wheel,
+        pulses: i64,
+        limit: i64,
+    },
+}
+
+/// A fault's cause as it stands now, published by the actor that can observe it, so that the
+/// watchdog refuses a reset while the cause persists (`None`: nothing wrong now).
+pub type Condition = Option<Fault>;
+
+/// The channel an actor publishes its [`Condition`] on.
+pub fn condition_channel() -> (watch::Sender<Condition>, watch::Receiver<Condition>) {
+    watch::channel(None)
 }
 
 /// The latched safety state. Motion only runs while it is `Clear`.

@@ -5,11 +5,19 @@
 //! and watches the safety state with priority: a latched fault stops the motors before anything
 //! else is looked at, and fails the active plan. When the requester of a plan goes away (its
 //! future was dropped, e.g. a cancelled mission), the plan is aborted and the robot stops.
+//!
+//! Manual driving (the joystick) goes through here too, as wheel-speed setpoints stepped by the
+//! [`ManualController`] on each sample, so that every safety rule applies to it. While a fault is
+//! latched the actor keeps commanding zero on every sample, which also tells whether the drives
+//! still answer. It watches for a stalled wheel (driven, not turning) with the
+//! [`StallMonitor`].
 
-use super::{Fault, FaultReporter, Safety, Sample};
+use super::{Condition, Fault, FaultReporter, Safety, Sample};
 use crate::controller::{ControllerParams, SegmentController, SegmentOutcome, Step};
 use crate::hal::{DriveCommand, WheelMotors};
+use crate::manual::ManualController;
 use crate::planner::{Plan, Segment};
+use crate::plausibility::StallMonitor;
 use crate::wheels::WheelPair;
 use serde::Serialize;
 use std::time::Duration;
@@ -28,6 +36,8 @@ pub enum MotionError {
     Busy,
     #[error("refused: no counter sample yet")]
     NoSamples,
+    #[error("refused: the joystick is driving")]
+    Manual,
     #[error("segment {index} did not finish within {limit_ms} ms")]
     SegmentTimeout { index: usize, limit_ms: u64 },
     #[error("halted")]
@@ -49,7 +59,12 @@ pub struct PlanOutcome {
 #[serde(tag = "state", rename_all = "kebab-case")]
 pub enum MotionState {
     Idle,
-    Running { segment: usize, of: usize },
+    Running {
+        segment: usize,
+        of: usize,
+    },
+    /// Driven by manual setpoints (the joystick).
+    Manual,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -87,11 +102,15 @@ enum Request {
     },
 }
 
+/// Wheel-speed setpoints (mm/s) for manual driving; `None`: not driving manually.
+pub type ManualSetpoint = Option<WheelPair<f64>>;
+
 #[derive(Debug, Clone)]
 pub struct MotionHandle {
     requests: mpsc::Sender<Request>,
     status: watch::Receiver<MotionStatus>,
     events: broadcast::Sender<MotionEvent>,
+    manual: std::sync::Arc<watch::Sender<ManualSetpoint>>,
 }
 
 impl MotionHandle {
@@ -114,6 +133,20 @@ impl MotionHandle {
             .await
             .map_err(|_| MotionError::Stopped)?;
         rx.await.map_err(|_| MotionError::Stopped)
+    }
+
+    /// Drives manually at these wheel speeds (mm/s) from the next sample on, until
+    /// [`MotionHandle::stop_manual`]. Never waits. Ignored while a fault is latched or a plan
+    /// runs (halt it first).
+    pub fn drive_manual(&self, left_mm_s: f64, right_mm_s: f64) {
+        self.manual
+            .send_replace(Some(WheelPair::new(left_mm_s, right_mm_s)));
+    }
+
+    /// Stops manual driving: the motors are stopped as soon as the actor sees it, without
+    /// waiting for a sample. Never waits.
+    pub fn stop_manual(&self) {
+        self.manual.send_replace(None);
     }
 
     pub fn status(&self) -> MotionStatus {
@@ -146,10 +179,22 @@ enum Progress {
     Complete,
 }
 
+/// What the motion actor watches besides its plan.
+#[derive(Debug)]
+pub struct MotionChecks {
+    pub stall: StallMonitor,
+    /// `Some` while the drives refuse commands (the watchdog refuses a reset until it clears).
+    pub condition: watch::Sender<Condition>,
+}
+
 struct MotionActor {
     params: ControllerParams,
     motors: Box<dyn WheelMotors>,
     faults: FaultReporter,
+    checks: MotionChecks,
+    /// The manual speed loop while the joystick drives.
+    manual: Option<ManualController>,
+    setpoint: ManualSetpoint,
     status: watch::Sender<MotionStatus>,
     events: broadcast::Sender<MotionEvent>,
     active: Option<Active>,
@@ -163,8 +208,10 @@ pub fn spawn_motion(
     mut samples: watch::Receiver<Option<Sample>>,
     mut safety: watch::Receiver<Safety>,
     faults: FaultReporter,
+    checks: MotionChecks,
 ) -> (MotionHandle, JoinHandle<()>) {
     let (request_tx, mut requests) = mpsc::channel(8);
+    let (manual_tx, mut manual) = watch::channel::<ManualSetpoint>(None);
     let (status_tx, status_rx) = watch::channel(MotionStatus {
         state: MotionState::Idle,
         command: WheelPair::splat(DriveCommand::STOP),
@@ -174,6 +221,9 @@ pub fn spawn_motion(
         params,
         motors,
         faults,
+        checks,
+        manual: None,
+        setpoint: None,
         status: status_tx,
         events: events.clone(),
         active: None,
@@ -192,6 +242,13 @@ pub fn spawn_motion(
                     }
                     let state = safety.borrow_and_update().clone();
                     actor.on_safety(state).await;
+                }
+                changed = manual.changed() => {
+                    if changed.is_err() {
+                        continue; // the handle owns the sender: it cannot go before the requests
+                    }
+                    let setpoint = *manual.borrow_and_update();
+                    actor.on_manual(setpoint).await;
                 }
                 request = requests.recv() => match request {
                     Some(request) => {
@@ -225,6 +282,7 @@ pub fn spawn_motion(
             requests: request_tx,
             status: status_rx,
             events,
+            manual: std::sync::Arc::new(manual_tx),
         },
         task,
     )
@@ -236,6 +294,7 @@ impl MotionActor {
             Safety::Faulted { fault, .. } => {
                 self.stop_motors(&fault.to_string()).await;
                 self.abort(MotionError::Fault(fault.clone()));
+                self.end_manual();
                 self.fault = Some(fault);
             }
             Safety::Clear => self.fault = None,
@@ -247,11 +306,14 @@ impl MotionActor {
             Request::Halt { reply } => {
                 self.stop_motors("halt requested").await;
                 self.abort(MotionError::Halted);
+                self.end_manual();
                 let _ = reply.send(());
             }
             Request::Execute { plan, reply } => {
                 if let Some(fault) = &self.fault {
                     let _ = reply.send(Err(MotionError::Faulted(fault.clone())));
+                } else if self.manual.is_some() {
+                    let _ = reply.send(Err(MotionError::Manual));
                 } else if self.active.is_some() {
                     let _ = reply.send(Err(MotionError::Busy));
                 } else if let Some(sample) = self.latest {
@@ -313,8 +375,69 @@ impl MotionActor {
         Duration::from_secs_f64(3.0 * ideal + correction + 1.0)
     }
 
+    /// A new manual setpoint, or the end of manual driving.
+    async fn on_manual(&mut self, setpoint: ManualSetpoint) {
+        self.setpoint = setpoint;
+        match setpoint {
+            None if self.manual.is_some() => {
+                self.end_manual();
+                self.stop_motors("manual driving stopped").await;
+            }
+            None => {}
+            Some(_) if self.manual.is_some() => {}
+            Some(_) => {
+                if let Some(fault) = &self.fault {
+                    tracing::warn!(%fault, "manual driving refused: a fault is latched");
+                } else if self.active.is_some() {
+                    tracing::warn!("manual driving refused: a plan is running");
+                } else {
+                    tracing::info!("manual driving");
+                    self.manual = Some(ManualController::new(self.params));
+                    self.status.send_modify(|s| s.state = MotionState::Manual);
+                }
+            }
+        }
+    }
+
+    fn end_manual(&mut self) {
+        if self.manual.take().is_some() {
+            self.status.send_modify(|s| s.state = MotionState::Idle);
+        }
+    }
+
     async fn on_sample(&mut self, sample: Sample) {
         self.latest = Some(sample);
+        if self.fault.is_some() {
+            // Keep the drives at zero while stopped: a drive that lost a message stops anyway,
+            // and a silent one shows up as a condition that blocks the reset.
+            self.stop_motors_quietly().await;
+            return;
+        }
+        let command_in_force = self.status.borrow().command;
+        if let Some((wheel, stalled)) =
+            self.checks
+                .stall
+                .observe(command_in_force, sample.counts, sample.taken_at)
+        {
+            let fault = Fault::EncoderStall {
+                wheel,
+                stalled_ms: stalled.as_millis() as u64,
+            };
+            self.faults.report(fault.clone());
+            self.stop_motors(&fault.to_string()).await;
+            self.abort(MotionError::Fault(fault));
+            self.end_manual();
+            return;
+        }
+        if let Some(mut manual) = self.manual.take() {
+            let command = manual.step(sample.counts, self.setpoint.unwrap_or_default());
+            self.manual = Some(manual);
+            if let Err(error) = self.write(command).await {
+                self.end_manual();
+                self.stop_motors(&error.to_string()).await;
+            }
+            return;
+        }
         let Some(mut active) = self.active.take() else {
             return;
         };
@@ -381,22 +504,50 @@ impl MotionActor {
     async fn write(&mut self, command: WheelPair<DriveCommand>) -> Result<(), MotionError> {
         match self.motors.command(command).await {
             Ok(()) => {
+                self.drives_answer();
                 self.status.send_modify(|s| s.command = command);
                 Ok(())
             }
             Err(error) => {
                 let fault = Fault::Backend(error);
-                self.faults.report(fault.clone());
+                self.drives_fail(&fault);
                 Err(MotionError::Fault(fault))
             }
         }
     }
 
+    fn drives_answer(&mut self) {
+        self.checks
+            .condition
+            .send_if_modified(|c| c.take().is_some());
+    }
+
+    /// Records that the drives refused a command; the first refusal is reported.
+    fn drives_fail(&mut self, fault: &Fault) {
+        let first = self.checks.condition.borrow().is_none();
+        self.checks.condition.send_replace(Some(fault.clone()));
+        if first {
+            self.faults.report(fault.clone());
+        }
+    }
+
+    /// Commands zero without announcing it (used on every sample while stopped).
+    async fn stop_motors_quietly(&mut self) {
+        match self.motors.stop().await {
+            Ok(()) => self.drives_answer(),
+            Err(error) => self.drives_fail(&Fault::Backend(error)),
+        }
+        self.checks.stall.reset();
+    }
+
     async fn stop_motors(&mut self, reason: &str) {
         if let Err(error) = self.motors.stop().await {
             tracing::error!(%error, reason, "stopping the motors failed");
-            self.faults.report(Fault::Backend(error));
+            self.drives_fail(&Fault::Backend(error));
+        } else {
+            self.drives_answer();
         }
+        self.checks.stall.reset();
         self.status
             .send_modify(|s| s.command = WheelPair::splat(DriveCommand::STOP));
         let _ = self.events.send(MotionEvent::Stopped {

@@ -3,8 +3,9 @@
 //! The counts are cumulative, so a consumer that skips a sample loses nothing but time
 //! resolution; that is why the latest value is enough and samples go through `watch`.
 
-use super::{Fault, FaultReporter, Sample};
-use crate::hal::WheelCounters;
+use super::{Condition, Fault, FaultReporter, Sample};
+use crate::hal::{CounterReading, WheelCounters};
+use crate::plausibility::JumpLimit;
 use std::time::Duration;
 use tokio::sync::watch;
 use tokio::task::JoinHandle;
@@ -35,11 +36,22 @@ pub fn sample_channel() -> (
     watch::channel(None)
 }
 
+/// What the sampler checks each reading against, and where it says whether the counters are
+/// healthy right now.
+#[derive(Debug)]
+pub struct SamplerChecks {
+    pub jump: JumpLimit,
+    /// `Some` while reads fail or the counters read implausibly (the watchdog refuses a reset
+    /// until it is `None` again).
+    pub condition: watch::Sender<Condition>,
+}
+
 /// Starts the sampler task, publishing on `tx`.
 pub fn spawn_sampler(
     mut counters: Box<dyn WheelCounters>,
     period: Duration,
     faults: FaultReporter,
+    checks: SamplerChecks,
     tx: watch::Sender<Option<Sample>>,
 ) -> (SamplerHandle, JoinHandle<()>) {
     let rx = tx.subscribe();
@@ -49,8 +61,8 @@ pub fn spawn_sampler(
         ticks.set_missed_tick_behavior(MissedTickBehavior::Skip);
         let mut seq = 0_u64;
         let mut missed = 0_u64;
-        let mut failing = false;
         let mut expected: Option<Instant> = None;
+        let mut accepted: Option<CounterReading> = None;
         loop {
             let tick = ticks.tick().await;
             if let Some(expected) = expected {
@@ -59,9 +71,17 @@ pub fn spawn_sampler(
                 missed += late_periods as u64;
             }
             expected = Some(tick + period);
-            match counters.read().await {
+            let reading = counters
+                .read()
+                .await
+                .map_err(Fault::Backend)
+                .and_then(|reading| {
+                    plausible(&checks.jump, accepted.as_ref(), &reading, period).map(|()| reading)
+                });
+            match reading {
                 Ok(reading) => {
-                    failing = false;
+                    checks.condition.send_if_modified(|c| c.take().is_some());
+                    accepted = Some(reading);
                     seq += 1;
                     let sample = Sample {
                         seq,
@@ -73,15 +93,42 @@ pub fn spawn_sampler(
                         break; // nobody listens any more
                     }
                 }
-                Err(error) => {
-                    // Report the first error of a run; the watchdog has latched it.
-                    if !failing {
-                        faults.report(Fault::Backend(error));
+                Err(fault) => {
+                    // Report the first fault of a run (the watchdog has latched it); a bad
+                    // reading is never published, so odometry and control never see it.
+                    let first = checks.condition.borrow().is_none();
+                    checks.condition.send_replace(Some(fault.clone()));
+                    if first {
+                        faults.report(fault);
                     }
-                    failing = true;
                 }
             }
         }
     });
     (SamplerHandle { samples: rx }, task)
+}
+
+/// Whether `reading` could follow the last accepted one: no counter moved further than the
+/// wheels can in the time between them.
+fn plausible(
+    limit: &JumpLimit,
+    accepted: Option<&CounterReading>,
+    reading: &CounterReading,
+    period: Duration,
+) -> Result<(), Fault> {
+    let Some(last) = accepted else {
+        return Ok(());
+    };
+    let elapsed = reading.taken_at.saturating_duration_since(last.taken_at);
+    let periods = (elapsed.as_secs_f64() / period.as_secs_f64())
+        .ceil()
+        .max(1.0) as u64;
+    match limit.check(last.counts, reading.counts, periods) {
+        None => Ok(()),
+        Some((wheel, pulses)) => Err(Fault::CounterJump {
+            wheel,
+            pulses,
+            limit: limit.max_pulses.saturating_mul(periods as i64),
+        }),
+    }
 }

@@ -1,10 +1,14 @@
 //! The collision watchdog: latches a fault — and so stops the motors through the motion actor —
 //! when a bumper closes, when any actor reports a backend error, or when samples stop arriving.
 //!
+//! Other actors detect the faults they are placed to see — the sampler a failing or implausible
+//! counter read, the motion actor a stalled wheel or a silent drive — and report them here.
+//!
 //! A latched fault is cleared only by an explicit [`WatchdogHandle::reset`], and not while its
-//! cause is still present (a bumper still closed, samples still missing).
+//! cause is still present (a bumper still closed, samples still missing, a condition another
+//! actor still observes).
 
-use super::{Fault, FaultReporter, Safety, Sample};
+use super::{Condition, Fault, FaultReporter, Safety, Sample};
 use crate::hal::{BumperState, Bumpers};
 use std::time::Duration;
 use tokio::sync::{mpsc, oneshot, watch};
@@ -75,10 +79,20 @@ pub struct WatchdogConfig {
     pub stale_after: Duration,
 }
 
+/// `conditions`: the causes other actors observe (the sampler's counters, the motion actor's
+/// drives), consulted before a reset.
+/// How stale the samples are: the time since the last one, or the gap before it if longer.
+fn sample_age(last_sample_at: Instant, last_gap: Duration) -> Duration {
+    Instant::now()
+        .saturating_duration_since(last_sample_at)
+        .max(last_gap)
+}
+
 pub fn spawn_watchdog(
     config: WatchdogConfig,
     mut bumpers: Box<dyn Bumpers>,
     mut samples: watch::Receiver<Option<Sample>>,
+    conditions: Vec<watch::Receiver<Condition>>,
 ) -> (WatchdogHandle, JoinHandle<()>) {
     let (safety_tx, safety_rx) = watch::channel(Safety::Clear);
     let (fault_tx, mut fault_rx) = mpsc::channel::<Fault>(16);
@@ -112,6 +126,9 @@ pub fn spawn_watchdog(
             });
         }
         let mut last_sample_at = Instant::now();
+        // The gap before the latest sample: a sampler that delivers, but late every time, is
+        // still stale even just after a sample arrived.
+        let mut last_gap = Duration::ZERO;
         // Re-armed after each stale report so a dead sampler does not spin this loop.
         let mut stale_check_at = last_sample_at + config.stale_after;
         let mut bumpers_failed = false;
@@ -139,6 +156,7 @@ pub fn spawn_watchdog(
                 changed = samples.changed() => {
                     if changed.is_err() { break; }
                     if let Some(sample) = *samples.borrow_and_update() {
+                        last_gap = sample.taken_at.saturating_duration_since(last_sample_at);
                         last_sample_at = sample.taken_at.max(last_sample_at);
                         stale_check_at = last_sample_at + config.stale_after;
                     }
@@ -159,10 +177,11 @@ pub fn spawn_watchdog(
                                 crate::hal::ErrorKind::NotConnected,
                                 "the bumper backend failed and is no longer read",
                             )))
-                        } else if Instant::now().saturating_duration_since(last_sample_at) > config.stale_after {
-                            Some(Fault::StaleSamples { age_ms: Instant::now().saturating_duration_since(last_sample_at).as_millis() as u64 })
+                        } else if sample_age(last_sample_at, last_gap) > config.stale_after {
+                            let age = sample_age(last_sample_at, last_gap);
+                            Some(Fault::StaleSamples { age_ms: age.as_millis() as u64 })
                         } else {
-                            None
+                            conditions.iter().find_map(|c| c.borrow().clone())
                         };
                         let answer = match cause {
                             Some(fault) => Err(ResetRefused::CauseStillPresent(fault)),
