@@ -23,7 +23,9 @@ fn odometry_error(robot: &Robot, sim: &SimHandle) -> (f64, f64) {
     let (odo, truth) = (robot.odometer.pose(), sim.true_pose());
     (
         (odo.position() - truth.position()).norm(),
-        wrap_angle(odo.heading_rad - truth.heading_rad).abs().to_degrees(),
+        wrap_angle(odo.heading_rad - truth.heading_rad)
+            .abs()
+            .to_degrees(),
     )
 }
 
@@ -63,7 +65,9 @@ async fn start_with_joystick(
         replay: None,
     }));
     let sim = opened.sim.expect("the simulator");
-    let robot = Robot::start(config, opened.devices).await.expect("robot starts");
+    let robot = Robot::start(config, opened.devices)
+        .await
+        .expect("robot starts");
     (robot, sim, open_gate)
 }
 
@@ -85,9 +89,12 @@ async fn after_wheel_slip_the_home_fix_brings_odometry_back_within_10_mm_and_hal
         wheel: Wheel::Left,
         fraction: 0.02,
     });
-    let (record, _) = run_mission(&robot, Mission::GoTo {
-        target: bedside_mission::Target::Place("bedside".into()),
-    })
+    let (record, _) = run_mission(
+        &robot,
+        Mission::GoTo {
+            target: bedside_mission::Target::Place("bedside".into()),
+        },
+    )
     .await;
     assert_eq!(record.state, MissionState::Done);
     sim.clear(SimFault::Slip {
@@ -98,11 +105,25 @@ async fn after_wheel_slip_the_home_fix_brings_odometry_back_within_10_mm_and_hal
     let (record, _) = run_mission(&robot, Mission::Home).await;
     assert_eq!(record.state, MissionState::Done, "{:?}", record.state);
     let fixed = odometry_error(&robot, &sim);
-    println!("odometry error after slip: {:.1} mm, {:.2}°; after the home fix: {:.2} mm, {:.3}°", drifted.0, drifted.1, fixed.0, fixed.1);
+    println!(
+        "odometry error after slip: {:.1} mm, {:.2}°; after the home fix: {:.2} mm, {:.3}°",
+        drifted.0, drifted.1, fixed.0, fixed.1
+    );
     // The slip did throw odometry off, by more than the fix's target.
-    assert!(drifted.0 > 10.0 || drifted.1 > 0.5, "slip made no error worth fixing: {drifted:?}");
-    assert!(fixed.0 < 10.0, "position error after the fix: {:.2} mm", fixed.0);
-    assert!(fixed.1 < 0.5, "heading error after the fix: {:.3}°", fixed.1);
+    assert!(
+        drifted.0 > 10.0 || drifted.1 > 0.5,
+        "slip made no error worth fixing: {drifted:?}"
+    );
+    assert!(
+        fixed.0 < 10.0,
+        "position error after the fix: {:.2} mm",
+        fixed.0
+    );
+    assert!(
+        fixed.1 < 0.5,
+        "heading error after the fix: {:.3}°",
+        fixed.1
+    );
     assert_eq!(robot.modes.mode(), Mode::Autonomous);
     assert_eq!(robot.odometer.estimate().distance_since_fix_mm, 0.0);
 }
@@ -124,17 +145,30 @@ async fn a_box_in_front_of_a_wall_rejects_the_fix_and_the_robot_is_lost() {
     let MissionState::Failed { reason } = &home.state else {
         panic!("the home mission must fail, got {:?}", home.state)
     };
-    assert!(reason.contains("lost") && reason.contains("rejected"), "{reason}");
+    assert!(
+        reason.contains("lost") && reason.contains("rejected"),
+        "{reason}"
+    );
     let mode = wait_for_mode(&robot, |m| matches!(m, Mode::Lost { .. })).await;
     println!("{mode:?}");
     // The pose was not touched, nothing moves, and a new mission is held.
     assert_eq!(robot.odometer.pose(), start_pose_of(&config));
-    let held = robot.missions.submit(go_to(place(1500.0, 1500.0, 0.0))).await.unwrap();
+    let held = robot
+        .missions
+        .submit(go_to(place(1500.0, 1500.0, 0.0)))
+        .await
+        .unwrap();
     tokio::time::sleep(Duration::from_secs(5)).await;
-    assert_eq!(robot.missions.get(held).await.unwrap().state, MissionState::Queued);
+    assert_eq!(
+        robot.missions.get(held).await.unwrap().state,
+        MissionState::Queued
+    );
     assert!(matches!(robot.missions.state(), QueueState::Paused { .. }));
     assert!((sim.true_pose().position() - before.position()).norm() < 1.0);
-    assert!(robot.missions.resume().await.is_err(), "resuming while lost is refused");
+    assert!(
+        robot.missions.resume().await.is_err(),
+        "resuming while lost is refused"
+    );
 }
 
 fn start_pose_of(config: &BedsideConfig) -> Pose {
@@ -147,12 +181,17 @@ async fn a_lost_robot_is_driven_home_with_the_joystick_and_the_queue_resumes() {
     // The robot was carried off while switched off: it believes it is at home, but is truly a
     // metre out along the x axis, facing home.
     config.sim.as_mut().unwrap().start = Some(place(1700.0, 700.0, 180.0));
-    let recording = parse_script(include_str!("data/drive-home.jsonl")).expect("the recording parses");
+    let recording =
+        parse_script(include_str!("data/drive-home.jsonl")).expect("the recording parses");
     let (robot, sim, open_gate) = start_with_joystick(&config, recording).await;
     // "At home"? The ranges put the robot a metre from the home pose: lost.
     robot.modes.at_home().await.unwrap();
     wait_for_mode(&robot, |m| matches!(m, Mode::Lost { .. })).await;
-    let held = robot.missions.submit(go_to(place(1500.0, 1500.0, 90.0))).await.unwrap();
+    let held = robot
+        .missions
+        .submit(go_to(place(1500.0, 1500.0, 90.0)))
+        .await
+        .unwrap();
     let mut events = robot.missions.subscribe();
 
     // The patient picks up the joystick: take control, drive home, release, "at home".
@@ -162,10 +201,16 @@ async fn a_lost_robot_is_driven_home_with_the_joystick_and_the_queue_resumes() {
     let truth = sim.true_pose();
     let home = config.places["home"].pose();
     println!("driven home to {truth} (home {home})");
-    assert!((truth.position() - home.position()).norm() < 150.0, "steered home: {truth}");
+    assert!(
+        (truth.position() - home.position()).norm() < 150.0,
+        "steered home: {truth}"
+    );
     // Re-localised there: odometry agrees with the truth again.
     let (position, heading) = odometry_error(&robot, &sim);
-    assert!(position < 10.0 && heading < 0.5, "{position:.2} mm, {heading:.3}°");
+    assert!(
+        position < 10.0 && heading < 0.5,
+        "{position:.2} mm, {heading:.3}°"
+    );
     // And the held mission runs.
     let (record, _) = run_to_end(&mut events, held).await;
     assert_eq!(record.state, MissionState::Done);
@@ -177,10 +222,22 @@ async fn releasing_the_dead_man_mid_drive_stops_the_robot_within_one_sample() {
     let period = config.sampler.period();
     let press = |button, pressed| JoystickEvent::Button { button, pressed };
     let recording = vec![
-        TimedEvent { at_ms: 0, event: press(311, true) },
+        TimedEvent {
+            at_ms: 0,
+            event: press(311, true),
+        },
         // Stick pulled back: reverse, away from the wall the robot faces at home.
-        TimedEvent { at_ms: 100, event: JoystickEvent::Axis { axis: 1, value: 0.8 } },
-        TimedEvent { at_ms: 3000, event: press(311, false) },
+        TimedEvent {
+            at_ms: 100,
+            event: JoystickEvent::Axis {
+                axis: 1,
+                value: 0.8,
+            },
+        },
+        TimedEvent {
+            at_ms: 3000,
+            event: press(311, false),
+        },
     ];
     let (robot, sim, open_gate) = start_with_joystick(&config, recording).await;
     let opened_at = tokio::time::Instant::now();
@@ -190,9 +247,16 @@ async fn releasing_the_dead_man_mid_drive_stops_the_robot_within_one_sample() {
 
     tokio::time::sleep_until(released_at - period).await;
     assert!(!sim.command().left.is_stop(), "driving before the release");
-    assert!(sim.wheel_speeds_mm_s().left < -100.0, "{:?}", sim.wheel_speeds_mm_s());
+    assert!(
+        sim.wheel_speeds_mm_s().left < -100.0,
+        "{:?}",
+        sim.wheel_speeds_mm_s()
+    );
     tokio::time::sleep_until(released_at + period).await;
-    assert!(sim.command().left.is_stop() && sim.command().right.is_stop(), "stopped within one sample of the release");
+    assert!(
+        sim.command().left.is_stop() && sim.command().right.is_stop(),
+        "stopped within one sample of the release"
+    );
     // Still in the patient's hands (missions held), just not moving.
     assert_eq!(robot.modes.mode(), Mode::Manual { lost: false });
     // Manual driving never went above the manual speed limit.

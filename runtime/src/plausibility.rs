@@ -77,12 +77,15 @@ impl StallMonitor {
     ) -> Option<(Wheel, Duration)> {
         let mut stalled = None;
         for wheel in Wheel::BOTH {
-            let driven = command.get(wheel).fraction().abs() > self.min_command;
+            let drive = command.get(wheel).fraction().abs();
             let count = *counts.get(wheel);
             let since = self.since.get_mut(wheel);
+            // The clock starts under a real command and keeps running while the wheel is still
+            // driven at all: the controller weakening its command on a wheel that does not
+            // turn (the coupling holding the other wheel back) must not hide the stall.
             *since = match *since {
-                Some((c, t)) if driven && c == count => Some((c, t)),
-                _ if driven => Some((count, at)),
+                Some((c, t)) if drive > 0.0 && c == count => Some((c, t)),
+                _ if drive > self.min_command => Some((count, at)),
                 _ => None,
             };
             if let Some((_, t)) = *since {

@@ -265,9 +265,13 @@ pub enum Inconsistent {
         "a range disagrees with the walls by {residual_mm:.1} mm (bound {bound_mm} mm): something stands in front of a wall"
     )]
     Residual { residual_mm: f64, bound_mm: f64 },
-    #[error("the fix moves the pose {correction_mm:.0} mm from odometry (bound {bound_mm} mm)")]
+    #[error(
+        "the fix moves the pose {correction_mm:.0} mm from where the robot was believed to be (bound {bound_mm} mm)"
+    )]
     Position { correction_mm: f64, bound_mm: f64 },
-    #[error("the fix turns the pose {correction_deg:.1}° from odometry (bound {bound_deg:.1}°)")]
+    #[error(
+        "the fix turns the pose {correction_deg:.1}° from the believed heading (bound {bound_deg:.1}°)"
+    )]
     Heading { correction_deg: f64, bound_deg: f64 },
 }
 
