@@ -80,6 +80,22 @@ enum Command {
         #[command(flatten)]
         target: remote::Target,
     },
+    /// Tell a running robot it is at home now: it re-localises against the home corner (after
+    /// being steered home when lost).
+    AtHome {
+        #[command(flatten)]
+        target: remote::Target,
+    },
+    /// Give a running robot's manual (joystick) control back to its missions.
+    Release {
+        #[command(flatten)]
+        target: remote::Target,
+    },
+    /// Joystick tools.
+    Joystick {
+        #[command(subcommand)]
+        command: JoystickCommand,
+    },
     /// Emulate motor drives on a CAN interface, with the simulator's physics behind them.
     Emulate {
         #[command(subcommand)]
@@ -115,6 +131,23 @@ enum BenchCommand {
     },
     /// The gain sweep the defaults were chosen from (cross-coupled PI and independent loops).
     Gains,
+}
+
+#[derive(Subcommand)]
+enum JoystickCommand {
+    /// Record a real joystick's events as JSON lines (the format the `script` joystick backend
+    /// and the tests replay), until the device goes away or Ctrl-C.
+    Record {
+        /// Configuration profile (its `[joystick]` names the device and the codes).
+        #[arg(long)]
+        config: Vec<PathBuf>,
+        /// Input device, e.g. /dev/input/event3 (overrides `joystick.device`).
+        #[arg(long)]
+        device: Option<String>,
+        /// Write the recording here instead of stdout.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
 }
 
 #[derive(Subcommand)]
@@ -195,6 +228,16 @@ fn main() -> ExitCode {
         Command::Status { target } => remote::run(&target, remote::Call::Status),
         Command::Estop { reason, target } => remote::run(&target, remote::Call::Estop { reason }),
         Command::Reset { target } => remote::run(&target, remote::Call::Reset),
+        Command::AtHome { target } => remote::run(&target, remote::Call::AtHome),
+        Command::Release { target } => remote::run(&target, remote::Call::ReleaseManual),
+        Command::Joystick {
+            command:
+                JoystickCommand::Record {
+                    config,
+                    device,
+                    out,
+                },
+        } => record_joystick(&config, device, out.as_deref()),
         Command::Run {
             config,
             fast,
@@ -656,5 +699,59 @@ fn state_word(state: &MissionState) -> String {
         MissionState::Cancelled => "cancelled".into(),
         MissionState::Interrupted { during } => format!("interrupted during {during}"),
         MissionState::Queued | MissionState::Active { .. } => "unfinished".into(),
+    }
+}
+
+/// `bedside joystick record`.
+fn record_joystick(
+    files: &[PathBuf],
+    device: Option<String>,
+    out: Option<&std::path::Path>,
+) -> ExitCode {
+    let mut config = match BedsideConfig::load(files) {
+        Ok(config) => config,
+        Err(e) => {
+            eprintln!("{e}");
+            return ExitCode::from(EXIT_CONFIG);
+        }
+    };
+    if device.is_some() {
+        config.joystick.device = device;
+    }
+    let mut sink: Box<dyn std::io::Write> = match out {
+        Some(path) => match std::fs::File::create(path) {
+            Ok(f) => Box::new(f),
+            Err(e) => {
+                eprintln!("cannot create {}: {e}", path.display());
+                return ExitCode::from(EXIT_FAILED);
+            }
+        },
+        None => Box::new(std::io::stdout()),
+    };
+    let runtime = match tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("cannot start the runtime: {e}");
+            return ExitCode::from(EXIT_FAILED);
+        }
+    };
+    let recorded = runtime.block_on(async {
+        tokio::select! {
+            r = bedside::joystick::record(&config.joystick, sink.as_mut()) => r,
+            _ = tokio::signal::ctrl_c() => Ok(0),
+        }
+    });
+    match recorded {
+        Ok(n) => {
+            eprintln!("recorded {n} events");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("joystick: {e}");
+            ExitCode::from(EXIT_FAILED)
+        }
     }
 }

@@ -102,6 +102,8 @@ pub enum Call {
     Status,
     Estop { reason: Option<String> },
     Reset,
+    AtHome,
+    ReleaseManual,
 }
 
 const EXIT_REFUSED: u8 = 1;
@@ -199,6 +201,8 @@ fn ask(client: &Client, call: Call) -> Result<String, ClientError> {
         Call::Status => Ok(pretty(&client.get("/status")?)),
         Call::Estop { reason: r } => Ok(pretty(&client.post("/estop", reason(r).as_ref())?)),
         Call::Reset => Ok(pretty(&client.post("/faults/reset", None)?)),
+        Call::AtHome => Ok(pretty(&client.post("/home/arrived", None)?)),
+        Call::ReleaseManual => Ok(pretty(&client.post("/manual/release", None)?)),
     }
 }
 

@@ -73,12 +73,11 @@ async fn start_with_joystick(
 
 async fn wait_for_mode(robot: &Robot, wanted: impl Fn(&Mode) -> bool) -> Mode {
     let mut modes = robot.modes.subscribe();
-    let mode = tokio::time::timeout(Duration::from_secs(120), modes.wait_for(|m| wanted(m)))
+    tokio::time::timeout(Duration::from_secs(120), modes.wait_for(|m| wanted(m)))
         .await
         .expect("the mode changes in time")
         .expect("the mode actor runs")
-        .clone();
-    mode
+        .clone()
 }
 
 #[tokio::test(start_paused = true)]

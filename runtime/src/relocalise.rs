@@ -180,7 +180,8 @@ pub fn solve(
         // A near-singular normal matrix means some direction of the pose is not observed.
         let eigen = jtj.symmetric_eigenvalues();
         let (lo, hi) = (eigen.min(), eigen.max());
-        if !(lo > 1e-6 * hi.max(1e-12)) {
+        // (NaN compares false, so it counts as singular too.)
+        if lo.is_nan() || lo <= 1e-6 * hi.max(1e-12) {
             return Err(SolveError::Underdetermined);
         }
         let Some(inverse) = jtj.try_inverse() else {

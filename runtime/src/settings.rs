@@ -502,7 +502,7 @@ impl HomeSettings {
         let between = crate::pose::wrap_angle((a - b).to_radians())
             .abs()
             .to_degrees();
-        if !(a.is_finite() && b.is_finite()) || !(30.0..=150.0).contains(&between) {
+        if !(a.is_finite() && b.is_finite() && (30.0..=150.0).contains(&between)) {
             c.invalid(
                 "home.wall_directions_deg",
                 format!("[{a}, {b}]"),

@@ -142,6 +142,28 @@ pub async fn estop(
     }
 }
 
+/// "At home now": the robot re-localises against the home corner; the outcome shows in the
+/// status's `control` (autonomous on success, lost on failure).
+pub async fn at_home(State(api): State<ApiState>) -> Result<(StatusCode, Json<Value>), ApiError> {
+    api.modes
+        .at_home()
+        .await
+        .map_err(|e| ApiError::new(StatusCode::CONFLICT, e.to_string()))?;
+    Ok((
+        StatusCode::ACCEPTED,
+        Json(json!({ "control": api.modes.mode() })),
+    ))
+}
+
+/// Gives manual control back to the missions (refused while the pose is not trusted).
+pub async fn release_manual(State(api): State<ApiState>) -> Result<Json<Value>, ApiError> {
+    api.modes
+        .release()
+        .await
+        .map_err(|e| ApiError::new(StatusCode::CONFLICT, e.to_string()))?;
+    Ok(Json(json!({ "control": api.modes.mode() })))
+}
+
 pub async fn reset_fault(State(api): State<ApiState>) -> Result<Json<Value>, ApiError> {
     api.watchdog
         .reset()

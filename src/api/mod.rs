@@ -24,6 +24,7 @@ use axum::response::IntoResponse;
 use axum::routing::{get, post};
 use bedside_mission::MissionHandle;
 use bedside_runtime::WheelPair;
+use bedside_runtime::actors::modes::ModeHandle;
 use bedside_runtime::actors::motion::MotionHandle;
 use bedside_runtime::actors::odometer::OdometerHandle;
 use bedside_runtime::actors::watchdog::WatchdogHandle;
@@ -108,6 +109,7 @@ pub struct ApiState {
     pub watchdog: WatchdogHandle,
     pub motion: MotionHandle,
     pub odometer: OdometerHandle,
+    pub modes: ModeHandle,
     pub speeds: watch::Receiver<WheelPair<f64>>,
 }
 
@@ -118,6 +120,7 @@ impl ApiState {
             watchdog: robot.watchdog.clone(),
             motion: robot.motion.clone(),
             odometer: robot.odometer.clone(),
+            modes: robot.modes.clone(),
             speeds: status::track_speeds(robot.sampler.subscribe(), mm_per_pulse),
         }
     }
@@ -158,6 +161,8 @@ pub fn router(state: ApiState, settings: &ApiSettings) -> Router {
         .route("/pose/confirm", post(missions::confirm_pose))
         .route("/estop", post(missions::estop))
         .route("/faults/reset", post(missions::reset_fault))
+        .route("/home/arrived", post(missions::at_home))
+        .route("/manual/release", post(missions::release_manual))
         .fallback(no_such_endpoint)
         .method_not_allowed_fallback(wrong_method)
         .with_state(state)

@@ -66,6 +66,8 @@ pub fn mode(faulted: bool, motion: MotionState, active: bool, paused: bool) -> M
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Status {
     pub mode: Mode,
+    /// Who drives: the missions, nobody (lost), the joystick, or stopped on a fault.
+    pub control: bedside_runtime::mode::Mode,
     /// Odometry's pose.
     pub pose: PoseView,
     pub distance_since_fix_mm: f64,
@@ -134,6 +136,7 @@ pub async fn snapshot(api: &ApiState) -> Result<Status, ApiError> {
             active.is_some(),
             matches!(queue, QueueState::Paused { .. }),
         ),
+        control: api.modes.mode(),
         pose: estimate.pose.into(),
         distance_since_fix_mm: estimate.distance_since_fix_mm,
         queue,
