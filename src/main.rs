@@ -6,6 +6,8 @@ use bedside::report::{self, MissionReport};
 use bedside::{BedsideConfig, ConfigError, Robot, api};
 use bedside_mission::{MissionEvent, MissionId, MissionState, QueueState};
 use bedside_runtime::actors::motion::MotionEvent;
+use bedside_runtime::actors::relocaliser::FixEvent;
+use bedside_runtime::mode::Mode;
 use clap::{Parser, Subcommand};
 use std::collections::BTreeSet;
 use std::path::PathBuf;
@@ -554,6 +556,8 @@ async fn run(config: BedsideConfig, serve: bool, can_log: Option<PathBuf>) -> Ex
     let mut broken = None;
     let signal = shutdown_signal();
     tokio::pin!(signal);
+    let mut fixes = robot.relocaliser.subscribe();
+    let mut modes = robot.modes.subscribe();
     while serve || !expected.is_subset(&finished) {
         tokio::select! {
             name = &mut signal => {
@@ -565,6 +569,24 @@ async fn run(config: BedsideConfig, serve: bool, can_log: Option<PathBuf>) -> Ex
                 eprintln!("the {actor} actor stopped unexpectedly: shutting down");
                 broken = Some(actor);
                 break;
+            }
+            fix = fixes.recv() => match fix {
+                Ok(FixEvent::Succeeded(r)) => say!(
+                    "    re-localised from {} range(s): odometry {} → {} (largest residual {:.1} mm)",
+                    r.observations, r.before, r.after, r.max_residual_mm
+                ),
+                Ok(FixEvent::Failed { reason }) => say!("    re-localisation failed: {reason}"),
+                Ok(FixEvent::Started) | Err(RecvError::Lagged(_)) => {}
+                Err(RecvError::Closed) => break,
+            },
+            changed = modes.changed() => {
+                if changed.is_err() {
+                    break;
+                }
+                let mode = modes.borrow_and_update().clone();
+                if !matches!(mode, Mode::Autonomous | Mode::Relocalising) {
+                    say!("mode: {mode:?}");
+                }
             }
             event = mission_events.recv() => match event {
                 Ok(MissionEvent::Queued { id, mission }) => {

@@ -19,7 +19,7 @@ use bedside_mission::{MissionSettings, RouteSettings};
 use bedside_runtime::settings::{
     Checker, ControllerSettings, HomeSettings, Invalid, JoystickSettings, NavigationSettings,
     Places, PlatformSettings, RangingSettings, RoomSettings, SamplerSettings, WatchdogSettings,
-    check_places,
+    check_places, check_relocalisation,
 };
 use bedside_sim::SimSettings;
 use bedside_socketcan::OdriveSettings;
@@ -143,6 +143,9 @@ impl BedsideConfig {
         self.room.check(&mut c);
         self.ranging.check(self.platform.body_radius_mm, &mut c);
         self.home.check(&self.room, &mut c);
+        if let Some(home) = self.places.get("home") {
+            check_relocalisation(&home.pose(), &self.home, &self.ranging, &mut c);
+        }
         self.joystick.check(&mut c);
         check_places(
             &self.places,

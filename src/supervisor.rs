@@ -190,7 +190,8 @@ impl Robot {
         track(&mut tasks, "modes", task);
         let links = QueueLinks {
             mode: modes.subscribe(),
-            relocaliser: Some(relocaliser.clone()),
+            // Without range finders a home mission only drives home.
+            relocaliser: (!config.ranging.sensors.is_empty()).then(|| relocaliser.clone()),
         };
         let queue = QueueConfig {
             geometry: config.platform.geometry(),

@@ -74,6 +74,8 @@ fn can_config(iface: &str) -> BedsideConfig {
     c.places.clear();
     c.routes = Default::default();
     c.places.insert("home".into(), place(1500.0, 700.0, 0.0));
+    // This home faces away from any corner: no range finders (a home mission only drives home).
+    c.ranging.sensors.clear();
     c.places.insert("shelf".into(), place(2200.0, 900.0, 90.0));
     c.places
         .insert("bedside".into(), place(1900.0, 1400.0, 180.0));

@@ -191,7 +191,7 @@ impl MissionStep {
                 item,
             } => format!("wait for {item} to be taken"),
             MissionStep::Relocalise => {
-                "at home: absolute position not renewed (no re-localisation yet)".into()
+                "at home: renew the absolute position from ultrasonic ranges to the corner".into()
             }
         }
     }

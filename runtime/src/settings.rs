@@ -548,6 +548,50 @@ impl HomeSettings {
     }
 }
 
+/// Checks that the range finders can fix the pose from the home place: enough of their rays,
+/// at the configured views, reach the corner's walls within range, and together they determine
+/// x, y and θ. A home that faces away from its corner is refused here rather than found lost on
+/// the first home mission. Without sensors there is nothing to check (no re-localisation).
+pub fn check_relocalisation(
+    home: &Pose,
+    settings: &HomeSettings,
+    ranging: &RangingSettings,
+    c: &mut Checker,
+) {
+    use crate::relocalise::{Observation, predicted_range, solve};
+    if ranging.sensors.is_empty() {
+        return;
+    }
+    let walls = settings.walls();
+    let observations: Vec<Observation> = settings
+        .views_deg
+        .iter()
+        .flat_map(|v| {
+            ranging
+                .sensors
+                .iter()
+                .map(move |s| (v.to_radians(), s.mount()))
+        })
+        .filter_map(|(view_rad, sensor)| {
+            predicted_range(&walls, home, &sensor, view_rad)
+                .filter(|d| (ranging.min_range_mm..=ranging.max_range_mm).contains(d))
+                .map(|range_mm| Observation {
+                    sensor,
+                    view_rad,
+                    range_mm,
+                })
+        })
+        .collect();
+    let guess = Pose::new(home.x_mm + 20.0, home.y_mm - 20.0, home.heading_rad + 0.02);
+    if let Err(e) = solve(&walls, &observations, guess) {
+        c.invalid(
+            "home",
+            format!("the home place {home} with {} range finder(s)", ranging.sensors.len()),
+            format!("sensors and views that fix the pose from home ({e}); face the corner, add views_deg, or set ranging.sensors = [] to go without re-localisation"),
+        );
+    }
+}
+
 /// `[joystick]`: manual steering when the robot is lost, or on demand.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

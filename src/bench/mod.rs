@@ -97,6 +97,9 @@ impl Scenario {
         if let Some(sim) = config.sim.as_mut() {
             sim.start = None;
         }
+        // A scenario's start is its "home" but no corner is in view there: the benchmarks drive
+        // on odometry alone, with no range finders.
+        config.ranging.sensors.clear();
         config.validate()?;
         let runtime = tokio::runtime::Builder::new_current_thread()
             .enable_time()

@@ -29,6 +29,9 @@ pub fn empty_room(width: f64, depth: f64, home: PlaceSettings) -> BedsideConfig 
     c.places.insert("home".into(), home);
     c.routes = Default::default();
     c.sim.as_mut().expect("defaults have [sim]").boxes.clear();
+    // A home anywhere in an empty room need not face a corner: no range finders, so a home
+    // mission only drives home (re-localisation has its own tests, in the default room).
+    c.ranging.sensors.clear();
     c.validate().expect("test configuration must be valid");
     c
 }
