@@ -75,12 +75,19 @@ async fn a_uinput_gamepad_drives_the_robot_and_unplugging_it_stops_it() {
     };
     println!("virtual pad at {}", path.display());
     // First the device path alone: what the pad sends arrives normalised, button by button.
-    let mut reader = EvdevJoystick::open(Some(&path), [1, 0], BTN_TR).expect("the pad opens through evdev");
+    let mut reader =
+        EvdevJoystick::open(Some(&path), [1, 0], BTN_TR).expect("the pad opens through evdev");
     pad.emit(&[press(307, true)]).unwrap();
     pad.emit(&[stick_y(-32768)]).unwrap();
     for expected in [
-        JoystickEvent::Button { button: 307, pressed: true },
-        JoystickEvent::Axis { axis: 1, value: -1.0 },
+        JoystickEvent::Button {
+            button: 307,
+            pressed: true,
+        },
+        JoystickEvent::Axis {
+            axis: 1,
+            value: -1.0,
+        },
     ] {
         let event = tokio::time::timeout(Duration::from_secs(10), reader.next_event())
             .await
