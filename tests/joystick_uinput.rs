@@ -41,10 +41,9 @@ fn virtual_pad() -> Result<(VirtualDevice, PathBuf), String> {
         if let Some(path) = nodes
             .flatten()
             .find(|p| p.to_string_lossy().contains("event"))
+            && path.exists()
         {
-            if path.exists() {
-                return Ok((pad, path));
-            }
+            return Ok((pad, path));
         }
         std::thread::sleep(Duration::from_millis(100));
     }
