@@ -391,7 +391,7 @@ impl SegmentController {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     /// A small plant for controller tests: each wheel a first-order motor with Coulomb friction
@@ -437,7 +437,8 @@ mod tests {
         }
     }
 
-    fn params(mode: ControllerMode) -> ControllerParams {
+    /// Parameters for unit tests of the core (the paper's platform at 50 ms, modest gains).
+    pub(crate) fn params(mode: ControllerMode) -> ControllerParams {
         ControllerParams {
             mode,
             period_s: 0.05,

@@ -169,23 +169,7 @@ mod tests {
     }
 
     fn params() -> ControllerParams {
-        ControllerParams {
-            mode: ControllerMode::Independent,
-            period_s: 0.05,
-            mm_per_pulse: 2.0,
-            wheel_scale: WheelPair::splat(1.0),
-            full_command_speed_mm_s: 500.0,
-            max_speed_mm_s: 300.0,
-            accel_mm_s2: 300.0,
-            creep_speed_mm_s: 30.0,
-            correction_window_pulses: 2,
-            kp: 0.04,
-            kc: 0.005,
-            velocity_kp: 0.08,
-            velocity_ki: 0.2,
-            settle_samples: 3,
-            correction_timeout_samples: 60,
-        }
+        crate::controller::tests::params(ControllerMode::Independent)
     }
 
     #[test]
