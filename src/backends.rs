@@ -5,6 +5,7 @@
 //! `bedside_runtime::hal` for the roles it serves, add a variant to [`BackendName`], and open it in
 //! [`open`]. The simulator is the default for every role.
 
+use bedside_linux::LinuxSettings;
 use bedside_runtime::hal::{Bumpers, WheelCounters, WheelMotors};
 use bedside_runtime::pose::Pose;
 use bedside_runtime::settings::Checker;
@@ -25,6 +26,9 @@ pub enum BackendName {
     Sim,
     /// ODrive drives over SocketCAN (`backends/socketcan`): wheel counters and motors.
     OdriveCan,
+    /// Parts on an embedded Linux board (`backends/linux`): LS7366R or counter-subsystem
+    /// counters, PWM or MCP4802 motor outputs, GPIO bumpers; configured in `[linux]`.
+    Linux,
 }
 
 impl std::fmt::Display for BackendName {
@@ -32,6 +36,7 @@ impl std::fmt::Display for BackendName {
         f.write_str(match self {
             BackendName::Sim => "sim",
             BackendName::OdriveCan => "odrive-can",
+            BackendName::Linux => "linux",
         })
     }
 }
@@ -56,6 +61,34 @@ impl BackendSettings {
     /// Whether a role runs on real time and a real bus (no paused clock, no `--fast`).
     pub fn uses_odrive(&self) -> bool {
         [self.counters, self.motors, self.bumpers].contains(&BackendName::OdriveCan)
+    }
+
+    /// Whether a role uses the embedded Linux backend.
+    pub fn uses_linux(&self) -> bool {
+        [self.counters, self.motors, self.bumpers].contains(&BackendName::Linux)
+    }
+
+    /// Whether a role runs on real hardware, which needs real time (no `--fast`).
+    pub fn uses_hardware(&self) -> bool {
+        self.uses_odrive() || self.uses_linux()
+    }
+
+    /// The Linux backend needs its `[linux]` section, with a subsection for each role it serves.
+    pub fn check_linux(&self, linux: Option<&LinuxSettings>, c: &mut Checker) {
+        let roles = bedside_linux::settings::Roles {
+            counters: self.counters == BackendName::Linux,
+            motors: self.motors == BackendName::Linux,
+            bumpers: self.bumpers == BackendName::Linux,
+        };
+        match linux {
+            Some(settings) => settings.check(roles, c),
+            None if self.uses_linux() => c.invalid(
+                "linux",
+                "(missing)",
+                "a [linux] section: a device role uses the Linux backend",
+            ),
+            None => {}
+        }
     }
 
     /// The ODrive backend serves counters and motors together (one bus task owns both axes),
@@ -120,6 +153,20 @@ pub enum BackendError {
     OdriveBumpers,
     #[error(transparent)]
     Odrive(#[from] bedside_socketcan::OpenError),
+    #[error("the Linux backend is selected but the configuration has no [linux] section")]
+    NoLinuxSection,
+    #[error(transparent)]
+    Linux(#[from] bedside_linux::OpenError),
+}
+
+/// Zeroes and disables the motor outputs of a backend that would leave them driving after the
+/// process died (the Linux backend's PWM channels or DAC keep their last value); the simulator
+/// dies with the process and the ODrives stop on their own watchdog. Returns the failures.
+pub fn outputs_off(config: &BedsideConfig) -> Vec<bedside_runtime::hal::HalError> {
+    match (config.backend.motors, &config.linux) {
+        (BackendName::Linux, Some(linux)) => bedside_linux::outputs_off(linux),
+        _ => Vec::new(),
+    }
 }
 
 /// The pose the robot starts in: the `home` place (validation guarantees it exists).
@@ -181,6 +228,7 @@ fn assemble(config: &BedsideConfig, odrive: Option<OdriveDevices>) -> Result<Ope
         None
     };
     let sim_device = || sim.as_ref().ok_or(BackendError::NoSimSection);
+    let linux = || config.linux.as_ref().ok_or(BackendError::NoLinuxSection);
     let (mut odrive_counters, mut odrive_motors) = match odrive {
         Some(d) => (Some(d.counters), Some(d.motors)),
         None => (None, None),
@@ -190,15 +238,18 @@ fn assemble(config: &BedsideConfig, odrive: Option<OdriveDevices>) -> Result<Ope
         BackendName::OdriveCan => {
             Box::new(odrive_counters.take().ok_or(BackendError::NeedsConnect)?)
         }
+        BackendName::Linux => bedside_linux::open_counters(linux()?)?,
     };
     let motors: Box<dyn WheelMotors> = match config.backend.motors {
         BackendName::Sim => Box::new(sim_device()?.motors()),
         BackendName::OdriveCan => Box::new(odrive_motors.take().ok_or(BackendError::NeedsConnect)?),
+        BackendName::Linux => bedside_linux::open_motors(linux()?)?,
     };
     let bumpers: Box<dyn Bumpers> = match config.backend.bumpers {
         BackendName::Sim => Box::new(sim_device()?.bumpers()),
         // Validation refuses this too; a bumper-less robot must not pass silently.
         BackendName::OdriveCan => return Err(BackendError::OdriveBumpers),
+        BackendName::Linux => bedside_linux::open_bumpers(linux()?)?,
     };
     // The simulator's ground truth means something only when its motors move its world.
     let truth = (config.backend.motors == BackendName::Sim)

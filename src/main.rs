@@ -100,6 +100,12 @@ enum Command {
         #[command(subcommand)]
         command: CalibrateCommand,
     },
+    /// Drive the motor outputs to zero and disable them, starting nothing else: the systemd
+    /// unit's ExecStopPost, for the ways out (a kill, an abort) that skip the runtime's own stop.
+    OutputsOff {
+        #[arg(long)]
+        config: Vec<PathBuf>,
+    },
 }
 
 #[derive(Subcommand)]
@@ -171,6 +177,20 @@ fn main() -> ExitCode {
             Err(e) => config_error(&e),
         },
         Command::Emulate { drive } => bedside::emulate::main(drive),
+        Command::OutputsOff { config } => match BedsideConfig::load(&config) {
+            Ok(config) => {
+                let failures = bedside::backends::outputs_off(&config);
+                for e in &failures {
+                    eprintln!("bedside: {e}");
+                }
+                if failures.is_empty() {
+                    ExitCode::SUCCESS
+                } else {
+                    ExitCode::from(EXIT_FAILED)
+                }
+            }
+            Err(e) => config_error(&e),
+        },
         Command::Bench {
             command: BenchCommand::Accuracy { out, quick },
         } => bench_accuracy(&out, quick),
@@ -211,8 +231,8 @@ fn main() -> ExitCode {
                 );
                 return ExitCode::from(EXIT_CONFIG);
             }
-            if fast && config.backend.uses_odrive() {
-                eprintln!("--fast runs on a paused clock; the ODrive CAN backend needs real time");
+            if fast && config.backend.uses_hardware() {
+                eprintln!("--fast runs on a paused clock; a hardware backend needs real time");
                 return ExitCode::from(EXIT_CONFIG);
             }
             let runtime = if fast {

@@ -15,6 +15,7 @@
 
 use crate::api::ApiSettings;
 use crate::backends::BackendSettings;
+use bedside_linux::LinuxSettings;
 use bedside_mission::{MissionSettings, RouteSettings};
 use bedside_runtime::settings::{
     Checker, ControllerSettings, Invalid, NavigationSettings, Places, PlatformSettings,
@@ -59,6 +60,9 @@ pub struct BedsideConfig {
     /// Required when a device role uses the ODrive CAN backend.
     #[serde(default)]
     pub odrive: Option<OdriveSettings>,
+    /// Required when a device role uses the embedded Linux backend.
+    #[serde(default)]
+    pub linux: Option<LinuxSettings>,
 }
 
 fn yes() -> bool {
@@ -174,6 +178,7 @@ impl BedsideConfig {
             (None, false) => {}
         }
         self.backend.check_odrive(self.odrive.as_ref(), &mut c);
+        self.backend.check_linux(self.linux.as_ref(), &mut c);
         c.into_result().map_err(ConfigError::Invalid)
     }
 
