@@ -324,6 +324,21 @@ pub(crate) mod tests {
         assert_eq!(take(&j), ["L high", "R low", "set failed", "speed 0 0"]);
     }
 
+    /// The release profile keeps `panic = "unwind"` for this: a task that panics while it owns
+    /// the motors (the motion actor does) drops them, and Drop zeroes the outputs.
+    #[tokio::test]
+    async fn a_panic_in_the_owning_task_zeroes_and_switches_off() {
+        let (mut m, j) = motors(false);
+        m.command(cmd(1.0, 1.0)).await.unwrap();
+        take(&j);
+        let task = tokio::spawn(async move {
+            m.command(cmd(0.5, 0.5)).await.unwrap();
+            panic!("a bug in the actor that owns the motors");
+        });
+        assert!(task.await.unwrap_err().is_panic());
+        assert_eq!(take(&j), ["speed 0.5 0.5", "speed 0 0", "off"]);
+    }
+
     #[tokio::test]
     async fn dropping_the_motors_zeroes_and_switches_off() {
         let (mut m, j) = motors(false);
