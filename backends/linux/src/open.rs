@@ -301,7 +301,7 @@ mod tests {
         };
         assert_eq!(err.kind, ErrorKind::NotConnected);
         assert!(err.message.contains("gpiochip0"), "{err}");
-        // The PWM channels were opened (and enabled at zero), then dropped: duty 0, disabled.
+        // The PWM channels were opened (enabled at duty 0) before the lines failed: still at 0.
         let left = channel_dir(
             root.path(),
             PwmId {
