@@ -270,19 +270,24 @@ mod tests {
         assert_eq!(r.read(2).await.unwrap_err().kind, ErrorKind::Other);
     }
 
-    #[test]
-    fn a_missing_sensor_is_not_connected_and_says_what_is_there() {
-        let root = sysfs();
-        let err = IioRangeFinders::open(
+    fn open_err(root: &Path, instances: &[usize]) -> HalError {
+        let timeout = Duration::from_millis(50);
+        IioRangeFinders::open(
             Arc::new(RealSysfs),
-            root.path(),
-            &ids(&[2]),
-            Duration::from_millis(50),
+            root,
+            &ids(instances),
+            timeout,
             20.0,
             3000.0,
         )
         .err()
-        .unwrap();
+        .unwrap()
+    }
+
+    #[test]
+    fn a_missing_sensor_is_not_connected_and_says_what_is_there() {
+        let root = sysfs();
+        let err = open_err(root.path(), &[2]);
         assert_eq!(err.kind, ErrorKind::NotConnected);
         assert_eq!(err.role, DeviceRole::RangeFinders);
         assert!(
@@ -291,17 +296,7 @@ mod tests {
             "{err}"
         );
         let none = tempfile::tempdir().unwrap();
-        let err = IioRangeFinders::open(
-            Arc::new(RealSysfs),
-            none.path(),
-            &ids(&[0]),
-            Duration::from_millis(50),
-            20.0,
-            3000.0,
-        )
-        .err()
-        .unwrap();
-        assert_eq!(err.kind, ErrorKind::NotConnected);
+        assert_eq!(open_err(none.path(), &[0]).kind, ErrorKind::NotConnected);
     }
 
     #[tokio::test]

@@ -256,6 +256,25 @@ fn spi_hz(c: &mut Checker, key: &str, hz: u32) {
     }
 }
 
+/// Checks a role's subsection, or names it missing when `[backend]` gives the role to `linux`.
+fn role_section<T>(
+    c: &mut Checker,
+    role: &str,
+    section: Option<&T>,
+    required: bool,
+    check: fn(&T, &mut Checker),
+) {
+    match section {
+        Some(s) => check(s, c),
+        None if required => c.invalid(
+            format!("linux.{role}"),
+            "(missing)",
+            format!("a [linux.{role}] section: backend.{role} is \"linux\""),
+        ),
+        None => {}
+    }
+}
+
 impl LinuxSettings {
     /// Checks the parts the given roles use; `roles` says which are required.
     pub fn check(&self, roles: Roles, c: &mut Checker) {
@@ -266,33 +285,27 @@ impl LinuxSettings {
                 "an absolute path (/sys)",
             );
         }
-        match (&self.counters, roles.counters) {
-            (Some(s), _) => s.check(c),
-            (None, true) => c.invalid(
-                "linux.counters",
-                "(missing)",
-                "a [linux.counters] section: backend.counters is \"linux\"",
-            ),
-            (None, false) => {}
-        }
-        match (&self.motors, roles.motors) {
-            (Some(s), _) => s.check(c),
-            (None, true) => c.invalid(
-                "linux.motors",
-                "(missing)",
-                "a [linux.motors] section: backend.motors is \"linux\"",
-            ),
-            (None, false) => {}
-        }
-        match (&self.bumpers, roles.bumpers) {
-            (Some(s), _) => s.check(c),
-            (None, true) => c.invalid(
-                "linux.bumpers",
-                "(missing)",
-                "a [linux.bumpers] section: backend.bumpers is \"linux\"",
-            ),
-            (None, false) => {}
-        }
+        role_section(
+            c,
+            "counters",
+            self.counters.as_ref(),
+            roles.counters,
+            CounterSettings::check,
+        );
+        role_section(
+            c,
+            "motors",
+            self.motors.as_ref(),
+            roles.motors,
+            MotorSettings::check,
+        );
+        role_section(
+            c,
+            "bumpers",
+            self.bumpers.as_ref(),
+            roles.bumpers,
+            BumperSettings::check,
+        );
         if let Some(r) = &self.range_finders {
             r.check(c);
         }
