@@ -20,6 +20,7 @@ pub mod odometry;
 pub mod planner;
 pub mod pose;
 pub mod settings;
+pub mod timing;
 pub mod umbmark;
 pub mod wheels;
 
