@@ -4,11 +4,17 @@
 use crate::backends::{Devices, start_pose};
 use crate::settings::BedsideConfig;
 use bedside_mission::{MissionHandle, MissionStore, QueueConfig, spawn_mission_queue};
+use bedside_runtime::actors::control_thread::{
+    ControlThread, RealtimeOptions, spawn_control_thread,
+};
 use bedside_runtime::actors::motion::{MotionHandle, spawn_motion};
 use bedside_runtime::actors::odometer::{OdometerHandle, spawn_odometer};
-use bedside_runtime::actors::sampler::{SamplerHandle, sample_channel, spawn_sampler};
+use bedside_runtime::actors::sampler::{
+    SamplerConfig, SamplerHandle, sample_channel, spawn_sampler,
+};
 use bedside_runtime::actors::watchdog::{WatchdogConfig, WatchdogHandle, spawn_watchdog};
 use bedside_runtime::controller::ControllerParams;
+use bedside_runtime::timing::{LoopKind, TimingSnapshot};
 use std::time::Duration;
 use tokio::task::JoinSet;
 
@@ -27,6 +33,9 @@ pub struct Robot {
     pub motion: MotionHandle,
     pub missions: MissionHandle,
     tasks: JoinSet<&'static str>,
+    /// The dedicated control thread, when `[sampler] loop = "dedicated-thread"`.
+    control_thread: Option<ControlThread>,
+    period: Duration,
 }
 
 /// Why the robot did not start.
@@ -39,13 +48,17 @@ pub enum StartError {
     },
     #[error("the mission queue did not start: {0}")]
     Missions(String),
+    #[error("{0}")]
+    ControlThread(String),
 }
 
 /// How the robot stopped.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct ShutdownReport {
     /// Whether the motion actor confirmed the stop command was written.
     pub motors_stopped: bool,
+    /// The control loop's timing over the whole run.
+    pub timing: TimingSnapshot,
 }
 
 impl Robot {
@@ -107,24 +120,59 @@ impl Robot {
         };
         let (watchdog, task) = spawn_watchdog(watchdog_config, devices.bumpers, sample_rx.clone());
         track(&mut tasks, "watchdog", task);
-        let (sampler, task) =
-            spawn_sampler(devices.counters, period, watchdog.reporter(), sample_tx);
-        track(&mut tasks, "sampler", task);
+        let sampler_config = SamplerConfig {
+            period,
+            overrun_limit: config.watchdog.overrun_limit_periods,
+        };
+        let params = ControllerParams::new(&config.controller, &config.platform, period);
+        let start_motion = {
+            let (samples, safety, faults) =
+                (sample_rx.clone(), watchdog.subscribe(), watchdog.reporter());
+            move || spawn_motion(params, devices.motors, samples, safety, faults)
+        };
+        // The motion actor runs where the sampler cycle runs, so that sample → step → command
+        // stays on one thread in the dedicated-thread loop.
+        let (sampler, motion, control_thread) = match config.sampler.loop_kind {
+            LoopKind::Tokio => {
+                let (motion, task) = start_motion();
+                track(&mut tasks, "motion", task);
+                let (sampler, task) = spawn_sampler(
+                    devices.counters,
+                    sampler_config,
+                    watchdog.reporter(),
+                    sample_tx,
+                    Some(motion.subscribe_status()),
+                );
+                track(&mut tasks, "sampler", task);
+                (sampler, motion, None)
+            }
+            LoopKind::DedicatedThread => {
+                let options = RealtimeOptions {
+                    priority: config.sampler.priority,
+                    lock_memory: config.sampler.lock_memory,
+                    cpu: config.sampler.cpu,
+                };
+                let spawned = spawn_control_thread(
+                    devices.counters,
+                    sampler_config,
+                    options,
+                    watchdog.reporter(),
+                    sample_tx,
+                    start_motion,
+                )
+                .await
+                .map_err(|e| StartError::ControlThread(e.to_string()))?;
+                track(&mut tasks, "motion", spawned.motion_task);
+                track(&mut tasks, "sampler", spawned.thread_task);
+                (spawned.sampler, spawned.motion, Some(spawned.thread))
+            }
+        };
         let (odometer, task) = spawn_odometer(
             config.platform.geometry(),
             start_pose(config),
             sampler.subscribe(),
         );
         track(&mut tasks, "odometer", task);
-        let params = ControllerParams::new(&config.controller, &config.platform, period);
-        let (motion, task) = spawn_motion(
-            params,
-            devices.motors,
-            sampler.subscribe(),
-            watchdog.subscribe(),
-            watchdog.reporter(),
-        );
-        track(&mut tasks, "motion", task);
         let queue = QueueConfig {
             geometry: config.platform.geometry(),
             tolerance: config.navigation.tolerance(),
@@ -139,8 +187,11 @@ impl Robot {
                 Ok(spawned) => spawned,
                 Err(e) => {
                     // Nothing has moved yet; stop what was started, motors first.
-                    let _ = tokio::time::timeout(STOP_CONFIRM_TIMEOUT, motion.halt()).await;
+                    let _ = tokio::time::timeout(stop_confirm_timeout(period), motion.halt()).await;
                     tasks.shutdown().await;
+                    if let Some(thread) = control_thread {
+                        join_control_thread(thread).await;
+                    }
                     return Err(StartError::Missions(e.to_string()));
                 }
             };
@@ -152,6 +203,8 @@ impl Robot {
             motion,
             missions,
             tasks,
+            control_thread,
+            period,
         })
     }
 
@@ -168,7 +221,7 @@ impl Robot {
     /// Stops the motors first, then every actor.
     pub async fn shutdown(mut self) -> ShutdownReport {
         let motors_stopped = matches!(
-            tokio::time::timeout(STOP_CONFIRM_TIMEOUT, self.motion.halt()).await,
+            tokio::time::timeout(stop_confirm_timeout(self.period), self.motion.halt()).await,
             Ok(Ok(()))
         );
         if motors_stopped {
@@ -177,6 +230,29 @@ impl Robot {
             tracing::error!("the motion actor did not confirm the stop; its devices stop on drop");
         }
         self.tasks.shutdown().await;
-        ShutdownReport { motors_stopped }
+        if let Some(thread) = self.control_thread.take() {
+            join_control_thread(thread).await;
+        }
+        ShutdownReport {
+            motors_stopped,
+            timing: self.sampler.metrics().snapshot(),
+        }
+    }
+}
+
+/// How long shutdown waits for the motion actor to confirm the stop: on the dedicated thread it
+/// handles the halt at its next cycle, up to a period away.
+fn stop_confirm_timeout(period: Duration) -> Duration {
+    STOP_CONFIRM_TIMEOUT.max(period * 2)
+}
+
+/// Stops the control thread and waits for it off the async workers (it ends at its next
+/// wake-up, within a period).
+async fn join_control_thread(thread: ControlThread) {
+    if tokio::task::spawn_blocking(move || thread.stop_and_join())
+        .await
+        .is_err()
+    {
+        tracing::error!("could not wait for the control thread to end");
     }
 }

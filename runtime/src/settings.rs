@@ -8,6 +8,7 @@
 use crate::controller::ControllerMode;
 use crate::geometry::Geometry;
 use crate::pose::Pose;
+use crate::timing::LoopKind;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -159,13 +160,31 @@ impl PlatformSettings {
     }
 }
 
-/// `[sampler]`: how often both counters are sampled.
+/// `[sampler]`: how often both counters are sampled, and by which loop.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SamplerSettings {
     /// Sample period in milliseconds, 1 to 1000 (the paper: about 50 ms).
     pub period_ms: u64,
+    /// `tokio` (a task on the runtime's millisecond timer; the only one for a paused clock) or
+    /// `dedicated-thread` (absolute-deadline sleeps on a thread of its own, for fast loops).
+    #[serde(rename = "loop", default)]
+    pub loop_kind: LoopKind,
+    /// Dedicated thread only: SCHED_FIFO priority 1 to 99; 0 keeps the normal scheduler.
+    #[serde(default)]
+    pub priority: u8,
+    /// Dedicated thread only: lock the process's memory (`mlockall`) so no page fault stalls it.
+    #[serde(default)]
+    pub lock_memory: bool,
+    /// Dedicated thread only: the CPU to pin the loop thread to.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cpu: Option<usize>,
 }
+
+/// The highest SCHED_FIFO priority Linux accepts.
+pub const MAX_FIFO_PRIORITY: u8 = 99;
+/// CPUs a `cpu_set_t` can name.
+pub const MAX_CPUS: usize = 1024;
 
 impl SamplerSettings {
     pub fn period(&self) -> std::time::Duration {
@@ -179,6 +198,34 @@ impl SamplerSettings {
                 self.period_ms,
                 "a whole number of milliseconds from 1 to 1000",
             );
+        }
+        if self.priority > MAX_FIFO_PRIORITY {
+            c.invalid(
+                "sampler.priority",
+                self.priority,
+                format!(
+                    "0 (normal scheduling) or a SCHED_FIFO priority from 1 to {MAX_FIFO_PRIORITY}"
+                ),
+            );
+        }
+        if let Some(cpu) = self.cpu
+            && cpu >= MAX_CPUS
+        {
+            c.invalid("sampler.cpu", cpu, format!("a CPU number below {MAX_CPUS}"));
+        }
+        if self.loop_kind == LoopKind::Tokio {
+            // These act on the loop's own thread; a tokio task has none.
+            let only_dedicated =
+                "not set: it applies only with sampler.loop = \"dedicated-thread\"";
+            if self.priority != 0 {
+                c.invalid("sampler.priority", self.priority, only_dedicated);
+            }
+            if self.lock_memory {
+                c.invalid("sampler.lock_memory", true, only_dedicated);
+            }
+            if let Some(cpu) = self.cpu {
+                c.invalid("sampler.cpu", cpu, only_dedicated);
+            }
         }
     }
 }
@@ -311,6 +358,15 @@ impl NavigationSettings {
 pub struct WatchdogSettings {
     /// Samples may be missing for this many sample periods before the robot is stopped.
     pub stale_after_periods: u32,
+    /// This many overruns in a row (cycles that did not get their command written within the
+    /// period) stop the robot. The default leaves room for a loaded machine's hiccups: ten in a
+    /// row is half a second of a 50 ms loop not keeping its period.
+    #[serde(default = "default_overrun_limit")]
+    pub overrun_limit_periods: u32,
+}
+
+fn default_overrun_limit() -> u32 {
+    10
 }
 
 impl WatchdogSettings {
@@ -320,6 +376,13 @@ impl WatchdogSettings {
                 "watchdog.stale_after_periods",
                 self.stale_after_periods,
                 "2 or more periods (one late sample is not yet a fault)",
+            );
+        }
+        if self.overrun_limit_periods < 2 {
+            c.invalid(
+                "watchdog.overrun_limit_periods",
+                self.overrun_limit_periods,
+                "2 or more periods (one overrun is not yet a fault)",
             );
         }
     }

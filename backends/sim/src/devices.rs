@@ -12,6 +12,7 @@ use bedside_runtime::hal::{
 };
 use bedside_runtime::pose::Pose;
 use bedside_runtime::wheels::WheelPair;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Duration;
 use tokio::sync::Notify;
@@ -34,6 +35,8 @@ struct Shared {
 struct Link {
     shared: Arc<Mutex<Shared>>,
     changed: Arc<Notify>,
+    /// Injected latency of every counter read, in nanoseconds (0: none).
+    counter_read_delay_ns: Arc<AtomicU64>,
 }
 
 impl Link {
@@ -68,6 +71,7 @@ impl Simulator {
             link: Link {
                 shared: Arc::new(Mutex::new(shared)),
                 changed: Arc::new(Notify::new()),
+                counter_read_delay_ns: Arc::new(AtomicU64::new(0)),
             },
         }
     }
@@ -108,6 +112,11 @@ pub struct SimCounters {
 #[async_trait]
 impl WheelCounters for SimCounters {
     async fn read(&mut self) -> HalResult<CounterReading> {
+        let delay = self.link.counter_read_delay_ns.load(Ordering::Relaxed);
+        if delay > 0 {
+            // A slow bus: the counters are latched only once the transfer completes.
+            tokio::time::sleep(Duration::from_nanos(delay)).await;
+        }
         let taken_at = Instant::now();
         let counts = self.link.at(taken_at, |w| w.counts());
         Ok(CounterReading { counts, taken_at })
@@ -213,6 +222,13 @@ impl SimHandle {
 
     pub fn bumpers(&self) -> BumperState {
         self.link.with(|w| w.bumpers())
+    }
+
+    /// Makes every counter read take `delay` (zero: none), as a slow bus or a busy drive would:
+    /// how tests provoke control-loop overruns.
+    pub fn set_counter_read_delay(&self, delay: Duration) {
+        let ns = u64::try_from(delay.as_nanos()).unwrap_or(u64::MAX);
+        self.link.counter_read_delay_ns.store(ns, Ordering::Relaxed);
     }
 
     /// Runs `f` on the world at the current time, then wakes the bumper watcher, since `f` may

@@ -12,8 +12,14 @@
 //!                                       └─▶ watchdog ◀─ bumpers
 //!  sampler, motion ──mpsc<Fault>──▶ watchdog ──watch<Safety>──▶ motion (stops first), missions
 //!  missions ──mpsc<Execute{plan}>──▶ motion ──oneshot<outcome>──▶ missions
+//!  motion ──watch<MotionStatus{handled_seq}>──▶ sampler (sample → command latency, overruns)
 //! ```
+//!
+//! The sampler and the motion actor run either as tasks on the main runtime or, with
+//! `[sampler] loop = "dedicated-thread"`, on a thread of their own ([`control_thread`]); the
+//! channels are the same either way.
 
+pub mod control_thread;
 pub mod motion;
 pub mod odometer;
 pub mod sampler;
@@ -47,6 +53,10 @@ pub enum Fault {
     StaleSamples { age_ms: u64 },
     #[error("emergency stop requested: {reason}")]
     EmergencyStop { reason: String },
+    /// The control loop did not get a command written within the period this many cycles in a
+    /// row (a slow backend, a starved thread): its timing can no longer be trusted.
+    #[error("the control loop overran {consecutive} periods in a row (limit {limit})")]
+    Overrun { consecutive: u32, limit: u32 },
 }
 
 /// The latched safety state. Motion only runs while it is `Clear`.

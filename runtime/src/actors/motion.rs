@@ -57,6 +57,9 @@ pub struct MotionStatus {
     pub state: MotionState,
     /// The last command written to the motors.
     pub command: WheelPair<DriveCommand>,
+    /// The `seq` of the last sample this actor has handled (its command, if any, written): the
+    /// sampler's measure of sample → command latency and of overruns.
+    pub handled_seq: u64,
 }
 
 /// Progress of a plan, for logs and displays.
@@ -168,6 +171,7 @@ pub fn spawn_motion(
     let (status_tx, status_rx) = watch::channel(MotionStatus {
         state: MotionState::Idle,
         command: WheelPair::splat(DriveCommand::STOP),
+        handled_seq: 0,
     });
     let (events, _) = broadcast::channel(64);
     let mut actor = MotionActor {
@@ -214,6 +218,7 @@ pub fn spawn_motion(
                     let sample = *samples.borrow_and_update();
                     if let Some(sample) = sample {
                         actor.on_sample(sample).await;
+                        actor.status.send_modify(|s| s.handled_seq = sample.seq);
                     }
                 }
             }

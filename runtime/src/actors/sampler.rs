@@ -2,27 +2,48 @@
 //!
 //! The counts are cumulative, so a consumer that skips a sample loses nothing but time
 //! resolution; that is why the latest value is enough and samples go through `watch`.
+//!
+//! One [`SamplerCycle`] — wake, read, publish, wait (bounded) for the motion actor to confirm the
+//! command, record the timing — serves both loop implementations: [`spawn_sampler`] runs it as a
+//! tokio task sleeping on the runtime's timer, [`super::control_thread`] on a thread of its own
+//! sleeping to absolute deadlines. Only the sleeping differs.
 
+use super::motion::MotionStatus;
 use super::{Fault, FaultReporter, Sample};
 use crate::hal::WheelCounters;
+use crate::timing::{
+    Cadence, CycleRecord, LoopKind, LoopMetrics, MetricsWriter, OverrunGuard, OverrunVerdict,
+    is_overrun, loop_metrics,
+};
+use std::ops::ControlFlow;
 use std::time::Duration;
 use tokio::sync::watch;
 use tokio::task::JoinHandle;
-use tokio::time::{Instant, MissedTickBehavior};
+use tokio::time::Instant;
 
-/// Subscribes to the sampler's output.
+/// Subscribes to the sampler's output and its timing.
 #[derive(Debug, Clone)]
 pub struct SamplerHandle {
     samples: watch::Receiver<Option<Sample>>,
+    metrics: LoopMetrics,
 }
 
 impl SamplerHandle {
+    pub(crate) fn new(samples: watch::Receiver<Option<Sample>>, metrics: LoopMetrics) -> Self {
+        Self { samples, metrics }
+    }
+
     pub fn subscribe(&self) -> watch::Receiver<Option<Sample>> {
         self.samples.clone()
     }
 
     pub fn latest(&self) -> Option<Sample> {
         *self.samples.borrow()
+    }
+
+    /// The loop's lateness, latency and overrun statistics.
+    pub fn metrics(&self) -> &LoopMetrics {
+        &self.metrics
     }
 }
 
@@ -35,53 +56,173 @@ pub fn sample_channel() -> (
     watch::channel(None)
 }
 
-/// Starts the sampler task, publishing on `tx`.
-pub fn spawn_sampler(
-    mut counters: Box<dyn WheelCounters>,
-    period: Duration,
+/// How the sampler runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SamplerConfig {
+    pub period: Duration,
+    /// Consecutive overruns that are a [`Fault::Overrun`] (0: never a fault, still counted).
+    pub overrun_limit: u32,
+}
+
+/// The sampler's state between cycles, whichever loop drives it.
+pub(crate) struct SamplerCycle {
+    counters: Box<dyn WheelCounters>,
     faults: FaultReporter,
     tx: watch::Sender<Option<Sample>>,
+    /// The motion actor's status, for its `handled_seq`; `None` once the actor has gone.
+    handled: Option<watch::Receiver<MotionStatus>>,
+    cadence: Cadence,
+    overruns: OverrunGuard,
+    metrics: MetricsWriter,
+    seq: u64,
+    missed: u64,
+    failing: bool,
+}
+
+impl SamplerCycle {
+    /// A cycle whose first deadline is now. `handled` is the motion actor's status: without it
+    /// (no motion actor) a sample counts as handled once published.
+    pub(crate) fn new(
+        counters: Box<dyn WheelCounters>,
+        config: SamplerConfig,
+        loop_kind: LoopKind,
+        faults: FaultReporter,
+        tx: watch::Sender<Option<Sample>>,
+        handled: Option<watch::Receiver<MotionStatus>>,
+    ) -> (Self, LoopMetrics) {
+        let (metrics, reader) = loop_metrics(loop_kind, config.period);
+        let cycle = Self {
+            counters,
+            faults,
+            tx,
+            handled,
+            cadence: Cadence::new(Instant::now(), config.period),
+            overruns: OverrunGuard::new(config.overrun_limit),
+            metrics,
+            seq: 0,
+            missed: 0,
+            failing: false,
+        };
+        (cycle, reader)
+    }
+
+    /// When the next cycle is due.
+    pub(crate) fn deadline(&self) -> Instant {
+        self.cadence.deadline()
+    }
+
+    pub(crate) fn metrics(&self) -> &MetricsWriter {
+        &self.metrics
+    }
+
+    /// Runs the cycle due at the current deadline, having woken at `woke`. Breaks when nobody
+    /// listens to the samples any more.
+    pub(crate) async fn run(&mut self, woke: Instant) -> ControlFlow<()> {
+        let wake = self.cadence.wake(woke);
+        self.missed += wake.missed;
+        let mut record = CycleRecord {
+            lateness: wake.lateness,
+            missed: wake.missed,
+            ..CycleRecord::default()
+        };
+        match self.counters.read().await {
+            Ok(reading) => {
+                self.failing = false;
+                self.seq += 1;
+                let sample = Sample {
+                    seq: self.seq,
+                    counts: reading.counts,
+                    taken_at: reading.taken_at,
+                    missed_ticks: self.missed,
+                };
+                if self.tx.send(Some(sample)).is_err() {
+                    return ControlFlow::Break(()); // nobody listens any more
+                }
+                let confirmed = self
+                    .await_handled(sample, wake.next_deadline, &mut record)
+                    .await;
+                record.unconfirmed = !confirmed;
+                record.overran = is_overrun(&wake, Instant::now(), confirmed);
+                self.judge(record.overran);
+            }
+            Err(error) => {
+                // Report the first error of a run; the watchdog has latched it. A cycle without a
+                // sample is the backend's fault, not a timing one: not judged as an overrun.
+                if !self.failing {
+                    self.faults.report(Fault::Backend(error));
+                }
+                self.failing = true;
+            }
+        }
+        self.metrics.record(&record);
+        ControlFlow::Continue(())
+    }
+
+    /// Waits until the motion actor has handled `sample`, at most until `by` (the next deadline).
+    /// Returns whether it did.
+    async fn await_handled(
+        &mut self,
+        sample: Sample,
+        by: Instant,
+        record: &mut CycleRecord,
+    ) -> bool {
+        let Some(handled) = self.handled.as_mut() else {
+            return true;
+        };
+        let seq = sample.seq;
+        // The borrow `wait_for` returns is dropped inside: only whether it succeeded matters.
+        let handled_by_motion =
+            async { handled.wait_for(|s| s.handled_seq >= seq).await.map(|_| ()) };
+        let waited = tokio::time::timeout_at(by, handled_by_motion).await;
+        let confirmed = match waited {
+            Ok(Ok(())) => {
+                record.latency = Some(Instant::now().saturating_duration_since(sample.taken_at));
+                true
+            }
+            Ok(Err(_)) => {
+                // The motion actor has gone (the supervisor notices and shuts down).
+                self.handled = None;
+                false
+            }
+            Err(_) => false,
+        };
+        if let Some(handled) = &self.handled {
+            record.backlog = seq.saturating_sub(handled.borrow().handled_seq);
+        }
+        confirmed
+    }
+
+    fn judge(&mut self, overran: bool) {
+        if let OverrunVerdict::LimitReached { consecutive } = self.overruns.record(overran) {
+            self.faults.report(Fault::Overrun {
+                consecutive,
+                limit: self.overruns.limit(),
+            });
+        }
+    }
+}
+
+/// Starts the sampler as a tokio task (`[sampler] loop = "tokio"`), publishing on `tx`.
+///
+/// A late tick is taken late and the missed ones are counted, never bunched up (the task
+/// sleeps to the cadence's next deadline, which always lies ahead).
+pub fn spawn_sampler(
+    counters: Box<dyn WheelCounters>,
+    config: SamplerConfig,
+    faults: FaultReporter,
+    tx: watch::Sender<Option<Sample>>,
+    handled: Option<watch::Receiver<MotionStatus>>,
 ) -> (SamplerHandle, JoinHandle<()>) {
     let rx = tx.subscribe();
+    let (mut cycle, metrics) =
+        SamplerCycle::new(counters, config, LoopKind::Tokio, faults, tx, handled);
     let task = tokio::spawn(async move {
-        let mut ticks = tokio::time::interval(period);
-        // A late tick is taken late and the missed ones are counted, never bunched up.
-        ticks.set_missed_tick_behavior(MissedTickBehavior::Skip);
-        let mut seq = 0_u64;
-        let mut missed = 0_u64;
-        let mut failing = false;
-        let mut expected: Option<Instant> = None;
         loop {
-            let tick = ticks.tick().await;
-            if let Some(expected) = expected {
-                let late_periods =
-                    tick.saturating_duration_since(expected).as_nanos() / period.as_nanos().max(1);
-                missed += late_periods as u64;
-            }
-            expected = Some(tick + period);
-            match counters.read().await {
-                Ok(reading) => {
-                    failing = false;
-                    seq += 1;
-                    let sample = Sample {
-                        seq,
-                        counts: reading.counts,
-                        taken_at: reading.taken_at,
-                        missed_ticks: missed,
-                    };
-                    if tx.send(Some(sample)).is_err() {
-                        break; // nobody listens any more
-                    }
-                }
-                Err(error) => {
-                    // Report the first error of a run; the watchdog has latched it.
-                    if !failing {
-                        faults.report(Fault::Backend(error));
-                    }
-                    failing = true;
-                }
+            tokio::time::sleep_until(cycle.deadline()).await;
+            if cycle.run(Instant::now()).await.is_break() {
+                break;
             }
         }
     });
-    (SamplerHandle { samples: rx }, task)
+    (SamplerHandle::new(rx, metrics), task)
 }
