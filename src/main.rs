@@ -6,6 +6,7 @@ use bedside::report::{self, MissionReport};
 use bedside::{BedsideConfig, ConfigError, Robot, api};
 use bedside_mission::{MissionEvent, MissionId, MissionState, QueueState};
 use bedside_runtime::actors::motion::MotionEvent;
+use bedside_runtime::timing::LoopKind;
 use clap::{Parser, Subcommand};
 use std::collections::BTreeSet;
 use std::path::PathBuf;
@@ -115,6 +116,47 @@ enum BenchCommand {
     },
     /// The gain sweep the defaults were chosen from (cross-coupled PI and independent loops).
     Gains,
+    /// The control loop on the wall clock: lateness, sample → command latency and CPU of both
+    /// loop implementations, idle and with a CPU hog on the other core.
+    Timing {
+        /// Sample period: `50ms` (the paper) or `1ms` (a modern drive), any whole milliseconds.
+        #[arg(long, default_value = "50ms", value_parser = parse_period)]
+        period: std::time::Duration,
+        /// Measured seconds per run.
+        #[arg(long, default_value_t = 5.0, value_parser = parse_seconds)]
+        seconds: f64,
+        /// Runs per implementation and condition (the figures are medians over them).
+        #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=50))]
+        runs: u32,
+        /// SCHED_FIFO priority of the dedicated thread (0: normal scheduling; needs
+        /// CAP_SYS_NICE, falls back with a warning).
+        #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u8).range(0..=99))]
+        priority: u8,
+    },
+    /// How many times faster than real time the simulator runs an hour of missions (paused clock).
+    SimSpeed {
+        /// Simulated minutes of missions.
+        #[arg(long, default_value_t = 60, value_parser = clap::value_parser!(u64).range(1..=1440))]
+        minutes: u64,
+    },
+}
+
+/// `50ms`, `1ms` or a bare number of milliseconds, 1 to 1000 (what `[sampler] period_ms` allows).
+fn parse_period(text: &str) -> Result<std::time::Duration, String> {
+    let digits = text.trim().strip_suffix("ms").unwrap_or(text.trim());
+    match digits.parse::<u64>() {
+        Ok(ms) if (1..=1000).contains(&ms) => Ok(std::time::Duration::from_millis(ms)),
+        _ => Err(format!(
+            "`{text}` is not a period: expected whole milliseconds from 1 to 1000, e.g. 50ms or 1ms"
+        )),
+    }
+}
+
+fn parse_seconds(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(s) if s.is_finite() && (0.5..=3600.0).contains(&s) => Ok(s),
+        _ => Err(format!("`{text}`: expected seconds from 0.5 to 3600")),
+    }
 }
 
 #[derive(Subcommand)]
@@ -177,6 +219,23 @@ fn main() -> ExitCode {
         Command::Bench {
             command: BenchCommand::Gains,
         } => bench_gains(),
+        Command::Bench {
+            command:
+                BenchCommand::Timing {
+                    period,
+                    seconds,
+                    runs,
+                    priority,
+                },
+        } => bench_timing(bedside::bench::timing::Options {
+            period,
+            seconds,
+            runs: runs as usize,
+            priority,
+        }),
+        Command::Bench {
+            command: BenchCommand::SimSpeed { minutes },
+        } => bench_sim_speed(std::time::Duration::from_secs(minutes * 60)),
         Command::Calibrate {
             command: CalibrateCommand::Umbmark(args),
         } => match bedside::calibrate::umbmark(&args) {
@@ -201,7 +260,7 @@ fn main() -> ExitCode {
             serve,
             can_log,
         } => {
-            let config = match BedsideConfig::load(&config) {
+            let mut config = match BedsideConfig::load(&config) {
                 Ok(config) => config,
                 Err(e) => return config_error(&e),
             };
@@ -214,6 +273,18 @@ fn main() -> ExitCode {
             if fast && config.backend.uses_odrive() {
                 eprintln!("--fast runs on a paused clock; the ODrive CAN backend needs real time");
                 return ExitCode::from(EXIT_CONFIG);
+            }
+            if fast && config.sampler.loop_kind != LoopKind::Tokio {
+                // A paused clock only moves when every task waits; a thread sleeping on the
+                // machine's clock would not. The same cycle runs as a tokio task instead.
+                eprintln!(
+                    "--fast runs on a paused clock: sampler.loop = \"{}\" is replaced by \"tokio\" for this run",
+                    config.sampler.loop_kind
+                );
+                config.sampler.loop_kind = LoopKind::Tokio;
+                config.sampler.priority = 0;
+                config.sampler.lock_memory = false;
+                config.sampler.cpu = None;
             }
             let runtime = if fast {
                 // A paused clock jumps to the next timer whenever every task waits: simulated
@@ -287,6 +358,53 @@ fn bench_accuracy(out: &std::path::Path, quick: bool) -> ExitCode {
             );
         }
         ExitCode::from(EXIT_FAILED)
+    }
+}
+
+fn bench_timing(options: bedside::bench::timing::Options) -> ExitCode {
+    use bedside::bench::timing;
+    let bar = indicatif::ProgressBar::new((options.runs * 4) as u64);
+    let summaries = timing::run(options, &|what| {
+        bar.set_message(what.to_string());
+        bar.inc(1);
+    });
+    bar.finish_and_clear();
+    match summaries {
+        Ok(summaries) => {
+            say!("{}", timing::render(options, &summaries).trim_end());
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("the benchmark could not run: {e}");
+            ExitCode::from(EXIT_FAILED)
+        }
+    }
+}
+
+fn bench_sim_speed(simulated: std::time::Duration) -> ExitCode {
+    use bedside::bench::timing;
+    say!("machine: {}", timing::machine());
+    match timing::sim_speed(simulated) {
+        Ok(speed) => {
+            say!(
+                "simulated {:.0} s ({} missions, {} samples) in {:.3} s of wall time: {:.0}× real time (target ≥ 10000×: {})",
+                speed.simulated_s,
+                speed.missions,
+                speed.samples,
+                speed.wall_s,
+                speed.factor(),
+                if speed.factor() >= 10_000.0 {
+                    "MET"
+                } else {
+                    "MISSED"
+                }
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("the benchmark could not run: {e}");
+            ExitCode::from(EXIT_FAILED)
+        }
     }
 }
 
@@ -564,6 +682,7 @@ async fn run(config: BedsideConfig, serve: bool, can_log: Option<PathBuf>) -> Ex
             "NOT confirmed stopped"
         }
     );
+    say!("timing: {}", shutdown.timing.summary());
     if let (Some(stop), Some(server)) = (stop_server, server) {
         let _ = stop.send(());
         // Open status streams would hold a graceful shutdown forever; the motors are already

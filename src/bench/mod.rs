@@ -4,6 +4,7 @@
 pub mod accuracy;
 pub mod gains;
 pub mod plots;
+pub mod timing;
 
 use crate::backends::open;
 use crate::settings::BedsideConfig;

@@ -1,0 +1,505 @@
+//! `bedside bench timing`: the real control loop on the wall clock (simulator backend), both loop
+//! implementations in the same run, idle and with a CPU hog on the other core; and
+//! `bedside bench sim-speed`: how much faster than real time the simulator runs an hour of
+//! missions on a paused clock.
+//!
+//! Timings on a shared machine are noisy, so every figure is the median over repeated runs, the
+//! two implementations alternate run by run (so a burst of load hits both alike), and they are
+//! compared by ratio. Nothing here is a test: no figure fails CI.
+
+use crate::backends::open;
+use crate::settings::BedsideConfig;
+use crate::supervisor::Robot;
+use bedside_mission::{Mission, MissionEvent};
+use bedside_runtime::actors::control_thread::process_cpu_time;
+use bedside_runtime::timing::{LoopKind, Percentiles, TimingSnapshot, median};
+use std::time::Duration;
+
+/// What `bench timing` runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Options {
+    pub period: Duration,
+    /// Measured seconds per run (after a warm-up).
+    pub seconds: f64,
+    /// Runs per implementation and condition.
+    pub runs: usize,
+    /// SCHED_FIFO priority for the dedicated thread (0: normal scheduling).
+    pub priority: u8,
+}
+
+/// Whether a CPU hog runs on the other core.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Condition {
+    Idle,
+    Loaded,
+}
+
+impl std::fmt::Display for Condition {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Condition::Idle => "idle",
+            Condition::Loaded => "CPU hog on the other core",
+        })
+    }
+}
+
+/// One measured run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Run {
+    pub timing: TimingSnapshot,
+    /// CPU seconds of the whole process per second of operation.
+    pub process_cpu_per_s: f64,
+    /// CPU seconds of the loop thread per second, where the loop has a thread.
+    pub thread_cpu_per_s: Option<f64>,
+}
+
+/// The medians over the runs of one implementation under one condition.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Summary {
+    pub condition: Condition,
+    pub loop_kind: LoopKind,
+    pub runs: usize,
+    pub lateness: Percentiles,
+    pub latency: Percentiles,
+    pub process_cpu_per_s: f64,
+    pub thread_cpu_per_s: Option<f64>,
+    pub missed_ticks: f64,
+    pub overruns: f64,
+    pub cycles: f64,
+}
+
+/// The CPU this machine's loop thread is pinned to, and the one the hog is pinned to.
+const LOOP_CPU: usize = 0;
+const HOG_CPU: usize = 1;
+/// Discarded at the start of each run: thread start-up, first page faults, the first plan.
+const WARM_UP: Duration = Duration::from_millis(500);
+
+/// Measures one run of one implementation.
+pub fn run_once(options: Options, loop_kind: LoopKind) -> Result<Run, String> {
+    let config = config_for(options, loop_kind)?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| format!("cannot start the async runtime: {e}"))?;
+    runtime.block_on(measure(config, options.seconds))
+}
+
+fn config_for(options: Options, loop_kind: LoopKind) -> Result<BedsideConfig, String> {
+    let mut config = super::hermetic_defaults().map_err(|e| e.to_string())?;
+    config.sampler.period_ms = options.period.as_millis() as u64;
+    config.sampler.loop_kind = loop_kind;
+    if loop_kind == LoopKind::DedicatedThread {
+        config.sampler.cpu = Some(LOOP_CPU);
+        config.sampler.priority = options.priority;
+    }
+    // The default fetch-and-home missions keep the controller stepping and commanding; long
+    // dwell-free runs are repeated below for as long as the run lasts.
+    config.missions.load_dwell_ms = 0;
+    config.validate().map_err(|e| e.to_string())?;
+    Ok(config)
+}
+
+async fn measure(config: BedsideConfig, seconds: f64) -> Result<Run, String> {
+    let opened = open(&config).map_err(|e| e.to_string())?;
+    let robot = Robot::start(&config, opened.devices)
+        .await
+        .map_err(|e| e.to_string())?;
+    let mut events = robot.missions.subscribe();
+    let missions = mission_script();
+    let keep_driving = async {
+        for mission in missions.iter().cycle() {
+            if robot.missions.submit(mission.clone()).await.is_err() {
+                return;
+            }
+            while let Ok(event) = events.recv().await {
+                if matches!(event, MissionEvent::Finished(_)) {
+                    break;
+                }
+            }
+        }
+    };
+    let measured = async {
+        tokio::time::sleep(WARM_UP).await;
+        robot.sampler.metrics().reset();
+        let cpu0 = process_cpu_time();
+        let thread0 = robot.sampler.metrics().thread_cpu();
+        let wall0 = std::time::Instant::now();
+        tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
+        let wall = wall0.elapsed().as_secs_f64();
+        let cpu1 = process_cpu_time();
+        let thread1 = robot.sampler.metrics().thread_cpu();
+        let timing = robot.sampler.metrics().snapshot();
+        let process_cpu_per_s = match (cpu0, cpu1) {
+            (Some(a), Some(b)) => (b - a).as_secs_f64() / wall,
+            _ => f64::NAN,
+        };
+        let thread_cpu_per_s = thread0.zip(thread1).map(|(a, b)| (b - a) / wall);
+        Run {
+            timing,
+            process_cpu_per_s,
+            thread_cpu_per_s,
+        }
+    };
+    let run = tokio::select! {
+        run = measured => run,
+        () = keep_driving => return Err("the mission queue stopped during the run".into()),
+    };
+    robot.shutdown().await;
+    Ok(run)
+}
+
+/// The missions a run (and the sim-speed hour) repeats: a fetch, a visit, a return home.
+pub fn mission_script() -> Vec<Mission> {
+    let fetch = |item: &str, from: &str| Mission::Fetch {
+        item: item.into(),
+        from: from.into(),
+        to: None,
+    };
+    vec![
+        fetch("water", "shelf"),
+        fetch("juice", "fridge"),
+        Mission::GoTo {
+            target: bedside_mission::Target::Place("door".into()),
+        },
+        Mission::Home,
+    ]
+}
+
+/// Busy-loops a shell on `cpu` until dropped: load on the core the loop is not pinned to.
+pub struct CpuHog {
+    child: std::process::Child,
+}
+
+impl CpuHog {
+    pub fn start(cpu: usize) -> Result<Self, String> {
+        let child = std::process::Command::new("sh")
+            .args(["-c", "while :; do :; done"])
+            .stdin(std::process::Stdio::null())
+            .spawn()
+            .map_err(|e| format!("cannot start the CPU hog: {e}"))?;
+        let hog = CpuHog { child };
+        // SAFETY: a zeroed cpu_set_t is empty; `cpu` is below CPU_SETSIZE (it is 0 or 1).
+        let rc = unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cpu, &mut set);
+            libc::sched_setaffinity(
+                hog.child.id() as libc::pid_t,
+                std::mem::size_of::<libc::cpu_set_t>(),
+                &set,
+            )
+        };
+        if rc != 0 {
+            return Err(format!(
+                "cannot pin the CPU hog to CPU {cpu}: {}",
+                std::io::Error::last_os_error()
+            ));
+        }
+        Ok(hog)
+    }
+}
+
+impl Drop for CpuHog {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// The medians of `runs`.
+pub fn summarise(condition: Condition, loop_kind: LoopKind, runs: &[Run]) -> Summary {
+    let med = |f: &dyn Fn(&Run) -> f64| {
+        median(&runs.iter().map(f).collect::<Vec<_>>()).unwrap_or(f64::NAN)
+    };
+    let pct = |get: &dyn Fn(&Run) -> Percentiles| Percentiles {
+        count: runs.iter().map(|r| get(r).count).sum(),
+        p50_us: med(&|r| get(r).p50_us),
+        p99_us: med(&|r| get(r).p99_us),
+        p999_us: med(&|r| get(r).p999_us),
+        max_us: med(&|r| get(r).max_us),
+    };
+    let thread: Vec<f64> = runs.iter().filter_map(|r| r.thread_cpu_per_s).collect();
+    Summary {
+        condition,
+        loop_kind,
+        runs: runs.len(),
+        lateness: pct(&|r| r.timing.lateness),
+        latency: pct(&|r| r.timing.sample_to_command),
+        process_cpu_per_s: med(&|r| r.process_cpu_per_s),
+        thread_cpu_per_s: median(&thread),
+        missed_ticks: med(&|r| r.timing.missed_ticks as f64),
+        overruns: med(&|r| r.timing.overruns as f64),
+        cycles: med(&|r| r.timing.cycles as f64),
+    }
+}
+
+/// Runs every condition and implementation, alternating the implementations run by run.
+pub fn run(options: Options, progress: &dyn Fn(&str)) -> Result<Vec<Summary>, String> {
+    let mut summaries = Vec::new();
+    for condition in [Condition::Idle, Condition::Loaded] {
+        let _hog = match condition {
+            Condition::Idle => None,
+            Condition::Loaded => Some(CpuHog::start(HOG_CPU)?),
+        };
+        let mut tokio_runs = Vec::new();
+        let mut thread_runs = Vec::new();
+        for i in 0..options.runs {
+            progress(&format!("{condition}: tokio run {}", i + 1));
+            tokio_runs.push(run_once(options, LoopKind::Tokio)?);
+            progress(&format!("{condition}: dedicated-thread run {}", i + 1));
+            thread_runs.push(run_once(options, LoopKind::DedicatedThread)?);
+        }
+        summaries.push(summarise(condition, LoopKind::Tokio, &tokio_runs));
+        summaries.push(summarise(
+            condition,
+            LoopKind::DedicatedThread,
+            &thread_runs,
+        ));
+    }
+    Ok(summaries)
+}
+
+/// The machine, as the results must state it.
+pub fn machine() -> String {
+    let cpus = std::thread::available_parallelism().map_or(0, |n| n.get());
+    let model = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|info| {
+            info.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    let kernel = std::fs::read_to_string("/proc/sys/kernel/osrelease")
+        .map(|k| k.trim().to_string())
+        .unwrap_or_else(|_| "unknown".into());
+    let load = std::fs::read_to_string("/proc/loadavg")
+        .map(|l| l.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+        .unwrap_or_else(|_| "unknown".into());
+    format!("{cpus} CPUs, {model}, Linux {kernel}; load average at start {load}")
+}
+
+fn fmt_pct(p: &Percentiles) -> String {
+    format!(
+        "{:>8.1} {:>8.1} {:>8.1} {:>8.1}",
+        p.p50_us, p.p99_us, p.p999_us, p.max_us
+    )
+}
+
+/// The results table, the ratios and the targets.
+pub fn render(options: Options, summaries: &[Summary]) -> String {
+    use std::fmt::Write as _;
+    let mut out = String::new();
+    let _ = writeln!(out, "machine: {}", machine());
+    let _ = writeln!(
+        out,
+        "period {} ms; {} runs × {:.0} s per implementation and condition, medians over runs; \
+         dedicated thread pinned to CPU {LOOP_CPU}{}, hog on CPU {HOG_CPU}",
+        options.period.as_millis(),
+        options.runs,
+        options.seconds,
+        if options.priority > 0 {
+            format!(" at SCHED_FIFO {}", options.priority)
+        } else {
+            String::new()
+        }
+    );
+    let _ = writeln!(out);
+    let _ = writeln!(
+        out,
+        "{:<26} {:<17} {:^35} {:^35} {:>9} {:>9} {:>7} {:>8}",
+        "condition",
+        "loop",
+        "lateness µs p50 p99 p99.9 max",
+        "sample→command µs p50 p99 p99.9 max",
+        "CPU %",
+        "thread %",
+        "missed",
+        "overruns"
+    );
+    for s in summaries {
+        let _ = writeln!(
+            out,
+            "{:<26} {:<17} {} {} {:>9.3} {:>9} {:>7.0} {:>8.0}",
+            s.condition.to_string(),
+            s.loop_kind.to_string(),
+            fmt_pct(&s.lateness),
+            fmt_pct(&s.latency),
+            s.process_cpu_per_s * 100.0,
+            s.thread_cpu_per_s
+                .map_or("-".into(), |t| format!("{:.3}", t * 100.0)),
+            s.missed_ticks,
+            s.overruns,
+        );
+    }
+    let _ = writeln!(out);
+    for condition in [Condition::Idle, Condition::Loaded] {
+        let find = |k| {
+            summaries
+                .iter()
+                .find(|s| s.condition == condition && s.loop_kind == k)
+        };
+        if let (Some(t), Some(d)) = (find(LoopKind::Tokio), find(LoopKind::DedicatedThread)) {
+            let _ = writeln!(
+                out,
+                "{condition}: tokio / dedicated-thread p99 lateness = {:.1} / {:.1} µs = {:.1}×; \
+                 p99 sample→command {:.1} / {:.1} µs",
+                t.lateness.p99_us,
+                d.lateness.p99_us,
+                t.lateness.p99_us / d.lateness.p99_us,
+                t.latency.p99_us,
+                d.latency.p99_us,
+            );
+        }
+    }
+    let _ = writeln!(out);
+    for line in targets(options, summaries) {
+        let _ = writeln!(out, "{line}");
+    }
+    out
+}
+
+/// The issue's targets for this period, each against the idle dedicated-thread figure (the loop
+/// a robot builder would run fast), with the tokio figure beside it.
+pub fn targets(options: Options, summaries: &[Summary]) -> Vec<String> {
+    let find = |k| {
+        summaries
+            .iter()
+            .find(|s| s.condition == Condition::Idle && s.loop_kind == k)
+    };
+    let (Some(d), Some(t)) = (find(LoopKind::DedicatedThread), find(LoopKind::Tokio)) else {
+        return Vec::new();
+    };
+    let check = |what: &str, measured: f64, tokio: f64, limit: f64, unit: &str| {
+        format!(
+            "target {what} ≤ {limit} {unit}: dedicated-thread {measured:.2} {unit} — {} (tokio {tokio:.2} {unit})",
+            if measured <= limit { "MET" } else { "MISSED" }
+        )
+    };
+    let mut lines = Vec::new();
+    let period_ms = options.period.as_millis();
+    if period_ms == 50 {
+        lines.push(check(
+            "p99 lateness",
+            d.lateness.p99_us,
+            t.lateness.p99_us,
+            200.0,
+            "µs",
+        ));
+        lines.push(check(
+            "max lateness",
+            d.lateness.max_us,
+            t.lateness.max_us,
+            2000.0,
+            "µs",
+        ));
+        lines.push(check(
+            "CPU at 20 Hz",
+            d.process_cpu_per_s * 100.0,
+            t.process_cpu_per_s * 100.0,
+            1.0,
+            "% of a core",
+        ));
+    }
+    if period_ms == 1 {
+        lines.push(check(
+            "p99 lateness",
+            d.lateness.p99_us,
+            t.lateness.p99_us,
+            100.0,
+            "µs",
+        ));
+        lines.push(check(
+            "CPU at 1 kHz",
+            d.process_cpu_per_s * 100.0,
+            t.process_cpu_per_s * 100.0,
+            10.0,
+            "% of a core",
+        ));
+    }
+    lines.push(check(
+        "p99 sample → command",
+        d.latency.p99_us,
+        t.latency.p99_us,
+        50.0,
+        "µs",
+    ));
+    lines
+}
+
+/// What `bench sim-speed` measured.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimSpeed {
+    pub simulated_s: f64,
+    pub wall_s: f64,
+    pub missions: u64,
+    pub samples: u64,
+}
+
+impl SimSpeed {
+    pub fn factor(&self) -> f64 {
+        self.simulated_s / self.wall_s
+    }
+}
+
+/// Runs the mission script through the real mission queue and actors for `simulated` of
+/// simulated time on a paused clock (startup included in the wall time).
+pub fn sim_speed(simulated: Duration) -> Result<SimSpeed, String> {
+    let mut config = super::hermetic_defaults().map_err(|e| e.to_string())?;
+    config.missions.startup.clear();
+    config.validate().map_err(|e| e.to_string())?;
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_time()
+        .start_paused(true)
+        .build()
+        .map_err(|e| e.to_string())?;
+    let wall0 = std::time::Instant::now();
+    let (missions, samples, simulated_s) = runtime.block_on(async {
+        let start = tokio::time::Instant::now();
+        let opened = open(&config).map_err(|e| e.to_string())?;
+        let robot = Robot::start(&config, opened.devices)
+            .await
+            .map_err(|e| e.to_string())?;
+        let mut events = robot.missions.subscribe();
+        let mut done = 0_u64;
+        'script: while start.elapsed() < simulated {
+            for mission in mission_script() {
+                let id = robot
+                    .missions
+                    .submit(mission)
+                    .await
+                    .map_err(|e| e.to_string())?;
+                loop {
+                    match events.recv().await {
+                        Ok(MissionEvent::Finished(record)) if record.id == id => {
+                            if !matches!(record.state, bedside_mission::MissionState::Done) {
+                                return Err(format!(
+                                    "mission {} did not complete: {:?}",
+                                    record.mission, record.state
+                                ));
+                            }
+                            done += 1;
+                            break;
+                        }
+                        Ok(_) => {}
+                        Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => {}
+                        Err(e) => return Err(e.to_string()),
+                    }
+                }
+                if start.elapsed() >= simulated {
+                    break 'script;
+                }
+            }
+        }
+        let samples = robot.sampler.latest().map_or(0, |s| s.seq);
+        let simulated_s = start.elapsed().as_secs_f64();
+        robot.shutdown().await;
+        Ok::<_, String>((done, samples, simulated_s))
+    })?;
+    Ok(SimSpeed {
+        simulated_s,
+        wall_s: wall0.elapsed().as_secs_f64(),
+        missions,
+        samples,
+    })
+}
