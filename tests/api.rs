@@ -282,6 +282,26 @@ fn every_documented_endpoint_is_served_and_the_stream_speaks_sse() {
     assert_eq!(status, 200);
     let paths = doc["paths"].as_object().expect("paths");
     assert!(paths.len() >= 12, "{paths:?}");
+    // The status has every key the document requires, down to the control loop's timing.
+    let live = robot.get("/status").1;
+    let schemas = &doc["components"]["schemas"];
+    for (schema, value) in [
+        ("Status", &live),
+        ("Timing", &live["timing"]),
+        ("Percentiles", &live["timing"]["lateness"]),
+    ] {
+        for key in schemas[schema]["required"]
+            .as_array()
+            .expect("required keys")
+        {
+            let key = key.as_str().expect("a key name");
+            assert!(
+                value.get(key).is_some(),
+                "{schema}.{key} is documented but not served: {value}"
+            );
+        }
+    }
+    assert!(live["timing"]["cycles"].as_u64() > Some(0), "{live}");
     for (path, methods) in paths {
         if path == "/status/stream" {
             continue; // an endless stream, checked below

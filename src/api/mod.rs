@@ -28,6 +28,7 @@ use bedside_runtime::actors::motion::MotionHandle;
 use bedside_runtime::actors::odometer::OdometerHandle;
 use bedside_runtime::actors::watchdog::WatchdogHandle;
 use bedside_runtime::settings::Checker;
+use bedside_runtime::timing::LoopMetrics;
 use serde::{Deserialize, Serialize};
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -109,6 +110,8 @@ pub struct ApiState {
     pub motion: MotionHandle,
     pub odometer: OdometerHandle,
     pub speeds: watch::Receiver<WheelPair<f64>>,
+    /// The control loop's timing statistics.
+    pub timing: LoopMetrics,
 }
 
 impl ApiState {
@@ -119,6 +122,7 @@ impl ApiState {
             motion: robot.motion.clone(),
             odometer: robot.odometer.clone(),
             speeds: status::track_speeds(robot.sampler.subscribe(), mm_per_pulse),
+            timing: robot.sampler.metrics().clone(),
         }
     }
 }

@@ -11,6 +11,7 @@ use bedside_runtime::actors::Fault;
 use bedside_runtime::actors::Sample;
 use bedside_runtime::actors::motion::MotionState;
 use bedside_runtime::pose::Pose;
+use bedside_runtime::timing::TimingSnapshot;
 use futures_util::Stream;
 use serde::Serialize;
 use std::convert::Infallible;
@@ -78,6 +79,8 @@ pub struct Status {
     pub fault: Option<Fault>,
     pub active: Option<MissionRecord>,
     pub queued: usize,
+    /// The control loop's timing since the start: lateness, sample → command latency, overruns.
+    pub timing: TimingSnapshot,
 }
 
 /// Wheel speeds between two samples; zero for samples with no time between them.
@@ -146,6 +149,7 @@ pub async fn snapshot(api: &ApiState) -> Result<Status, ApiError> {
             .iter()
             .filter(|r| r.state == MissionState::Queued)
             .count(),
+        timing: api.timing.snapshot(),
     })
 }
 
