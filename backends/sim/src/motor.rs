@@ -32,6 +32,44 @@ pub(crate) struct Motor {
     pub time_constant_s: f64,
 }
 
+/// `e^{−dt/τ}` and `e^{−dt/τ} − 1` for the world's full sub-step, computed once: nearly every
+/// sub-step has that length, and these two calls were a tenth of the simulator's time. Using the
+/// cached values gives bit-identical results (the same function of the same inputs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct StepDecay {
+    dt: f64,
+    exp: f64,
+    exp_m1: f64,
+}
+
+impl StepDecay {
+    /// No cached step: every length is computed.
+    #[cfg(test)]
+    pub const NONE: StepDecay = StepDecay {
+        dt: f64::NAN,
+        exp: f64::NAN,
+        exp_m1: f64::NAN,
+    };
+
+    pub fn new(motor: &Motor, dt: f64) -> Self {
+        let x = -dt / motor.time_constant_s;
+        StepDecay {
+            dt,
+            exp: x.exp(),
+            exp_m1: x.exp_m1(),
+        }
+    }
+
+    /// `(e^{−t/τ}, e^{−t/τ} − 1)`, from the cache when `t` is its step.
+    fn at(&self, t: f64, tau: f64) -> (f64, f64) {
+        if t == self.dt {
+            (self.exp, self.exp_m1)
+        } else {
+            ((-t / tau).exp(), (-t / tau).exp_m1())
+        }
+    }
+}
+
 impl Motor {
     /// Whether a wheel at rest stays at rest under command `u` against friction `f`.
     pub fn holds(u: f64, f: f64) -> bool {
@@ -39,7 +77,20 @@ impl Motor {
     }
 
     /// The wheel state after `dt` seconds under command `u` (already quantised) and friction `f`.
-    pub fn advance(&self, mut wheel: WheelState, u: f64, f: f64, mut dt: f64) -> WheelState {
+    #[cfg(test)]
+    pub fn advance(&self, wheel: WheelState, u: f64, f: f64, dt: f64) -> WheelState {
+        self.advance_with(wheel, u, f, dt, &StepDecay::NONE)
+    }
+
+    /// As `advance`, with the decay of the usual step length precomputed.
+    pub fn advance_with(
+        &self,
+        mut wheel: WheelState,
+        u: f64,
+        f: f64,
+        mut dt: f64,
+        decay: &StepDecay,
+    ) -> WheelState {
         let tau = self.time_constant_s;
         // At most two pieces: coasting down to zero, then starting the other way (or sticking).
         for _ in 0..2 {
@@ -63,8 +114,9 @@ impl Motor {
                 dt -= zero_at;
                 continue;
             }
-            wheel.angle_rad += exponential_integral(wheel.speed_rad_s, target, tau, dt);
-            wheel.speed_rad_s = target + (wheel.speed_rad_s - target) * (-dt / tau).exp();
+            let (exp, exp_m1) = decay.at(dt, tau);
+            wheel.angle_rad += target * dt - (wheel.speed_rad_s - target) * tau * exp_m1;
+            wheel.speed_rad_s = target + (wheel.speed_rad_s - target) * exp;
             if target == 0.0 && wheel.speed_rad_s.abs() < SNAP_RAD_S {
                 wheel.speed_rad_s = 0.0;
             }

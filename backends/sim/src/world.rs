@@ -6,7 +6,7 @@
 //! *true* radius, and the heading changes with the *true* wheel base.
 
 use crate::contact::Obstacles;
-use crate::motor::{Motor, WheelState};
+use crate::motor::{Motor, StepDecay, WheelState};
 use crate::settings::{BoxSettings, LoadSettings, SimSettings, SlipSettings};
 use bedside_runtime::hal::{BumperState, DriveCommand};
 use bedside_runtime::odometry::integrate_arc;
@@ -26,6 +26,8 @@ const LONGEST_BOUND_S: f64 = 3600.0;
 pub struct SimWorld {
     step: Duration,
     motor: Motor,
+    /// The motor's decay over one full `step`, precomputed.
+    step_decay: StepDecay,
     friction: f64,
     command_levels: u32,
     nominal_radius_mm: f64,
@@ -39,7 +41,12 @@ pub struct SimWorld {
     time: Duration,
     wheels: WheelPair<WheelState>,
     command: WheelPair<DriveCommand>,
+    /// `command` at the drive's resolution, kept with it (every sub-step reads it).
+    quantised: WheelPair<f64>,
     pose: Pose,
+    /// Distance from the centre to the nearest obstacle at `pose`, kept with it (every sub-step
+    /// compares against it).
+    clearance_mm: f64,
     path_mm: f64,
     /// The last sub-step was rejected against an obstacle; with nothing changed the next one would
     /// be too, so the world is at rest until a command, an obstacle or a load changes.
@@ -90,12 +97,16 @@ impl SimWorld {
             boxes: settings.boxes.clone(),
         };
         let bumpers = obstacles.bumpers(&start, platform.body_radius_mm);
+        let clearance_mm = obstacles.clearance(start.position());
+        let step = Duration::from_secs_f64(step_ms / 1000.0);
+        let motor = Motor {
+            full_speed_rad_s: platform.full_command_speed_mm_s / nominal_radius_mm,
+            time_constant_s: usable(settings.motor_time_constant_ms / 1000.0, 1e-6, 1e6),
+        };
         Self {
-            step: Duration::from_secs_f64(step_ms / 1000.0),
-            motor: Motor {
-                full_speed_rad_s: platform.full_command_speed_mm_s / nominal_radius_mm,
-                time_constant_s: usable(settings.motor_time_constant_ms / 1000.0, 1e-6, 1e6),
-            },
+            step,
+            step_decay: StepDecay::new(&motor, step.as_secs_f64()),
+            motor,
             friction: settings.friction.max(0.0),
             command_levels: settings.command_levels,
             nominal_radius_mm,
@@ -112,7 +123,9 @@ impl SimWorld {
             time: Duration::ZERO,
             wheels: WheelPair::default(),
             command: WheelPair::splat(DriveCommand::STOP),
+            quantised: WheelPair::splat(0.0),
             pose: start,
+            clearance_mm,
             path_mm: 0.0,
             blocked: false,
             bumpers,
@@ -143,13 +156,14 @@ impl SimWorld {
     }
 
     fn sub_step(&mut self, dt: f64) {
-        let command = self.quantised_command();
+        let command = self.quantised;
         let friction = self.friction_per_wheel();
+        let decay = &self.step_decay;
         let next = WheelPair::new(
             self.motor
-                .advance(self.wheels.left, command.left, friction.left, dt),
+                .advance_with(self.wheels.left, command.left, friction.left, dt, decay),
             self.motor
-                .advance(self.wheels.right, command.right, friction.right, dt),
+                .advance_with(self.wheels.right, command.right, friction.right, dt, decay),
         );
         let mut travel = next
             .zip_with(self.wheels, |n, o| n.angle_rad - o.angle_rad)
@@ -158,7 +172,7 @@ impl SimWorld {
             travel = travel.zip_with(slip.factors(), |t, f| t * f);
         }
         let pose = integrate_arc(&self.pose, travel.left, travel.right, self.true_base_mm);
-        let before = self.obstacles.clearance(self.pose.position());
+        let before = self.clearance_mm;
         let after = self.obstacles.clearance(pose.position());
         // The wheels stall: the body stops within one sub-step's travel short of the rigid
         // contact. Only motion *into* an obstacle is rejected, so a body that starts (or is
@@ -171,14 +185,25 @@ impl SimWorld {
         }
         self.wheels = next;
         self.pose = pose;
+        self.clearance_mm = after;
         self.path_mm += ((travel.left + travel.right) / 2.0).abs();
         self.blocked = false;
-        self.bumpers = self.obstacles.bumpers(&self.pose, self.body_radius_mm);
+        // A switch closes only for an obstacle within the body radius, and the nearest one is
+        // `after` away: beyond it none can be closed, and the per-obstacle scan is skipped.
+        self.bumpers = if after > self.body_radius_mm {
+            BumperState::default()
+        } else {
+            self.obstacles.bumpers(&self.pose, self.body_radius_mm)
+        };
     }
 
     fn quantised_command(&self) -> WheelPair<f64> {
+        self.quantised
+    }
+
+    fn quantise(&self, command: WheelPair<DriveCommand>) -> WheelPair<f64> {
         let levels = f64::from(self.command_levels);
-        self.command.map(|c| {
+        command.map(|c| {
             let u = c.fraction();
             if self.command_levels == 0 {
                 u
@@ -201,6 +226,7 @@ impl SimWorld {
             self.blocked = false;
         }
         self.command = command;
+        self.quantised = self.quantise(command);
     }
 
     pub fn command(&self) -> WheelPair<DriveCommand> {
@@ -285,6 +311,7 @@ impl SimWorld {
 
     fn obstacles_changed(&mut self) {
         self.blocked = false;
+        self.clearance_mm = self.obstacles.clearance(self.pose.position());
         self.bumpers = self.obstacles.bumpers(&self.pose, self.body_radius_mm);
     }
 
@@ -306,7 +333,7 @@ impl SimWorld {
         if self.is_at_rest() {
             return None;
         }
-        let gap = self.obstacles.clearance(self.pose.position()) - self.body_radius_mm;
+        let gap = self.clearance_mm - self.body_radius_mm;
         if self.bumpers.any_closed() || gap.is_nan() || gap <= 0.0 {
             return Some(Duration::ZERO);
         }
