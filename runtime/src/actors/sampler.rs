@@ -16,10 +16,11 @@ use crate::timing::{
     is_overrun, loop_metrics,
 };
 use std::ops::ControlFlow;
+use std::pin::Pin;
 use std::time::Duration;
 use tokio::sync::watch;
 use tokio::task::JoinHandle;
-use tokio::time::Instant;
+use tokio::time::{Instant, Sleep};
 
 /// Subscribes to the sampler's output and its timing.
 #[derive(Debug, Clone)]
@@ -72,6 +73,10 @@ pub(crate) struct SamplerCycle {
     /// The motion actor's status, for its `handled_seq`; `None` once the actor has gone.
     handled: Option<watch::Receiver<MotionStatus>>,
     cadence: Cadence,
+    /// One timer for the whole cycle: it bounds the wait for the motion actor at the next
+    /// deadline, and the tokio loop then sleeps on it to that same deadline (one timer
+    /// registration per cycle rather than two).
+    timer: Pin<Box<Sleep>>,
     overruns: OverrunGuard,
     metrics: MetricsWriter,
     seq: u64,
@@ -91,12 +96,14 @@ impl SamplerCycle {
         handled: Option<watch::Receiver<MotionStatus>>,
     ) -> (Self, LoopMetrics) {
         let (metrics, reader) = loop_metrics(loop_kind, config.period);
+        let start = Instant::now();
         let cycle = Self {
             counters,
             faults,
             tx,
             handled,
-            cadence: Cadence::new(Instant::now(), config.period),
+            cadence: Cadence::new(start, config.period),
+            timer: Box::pin(tokio::time::sleep_until(start)),
             overruns: OverrunGuard::new(config.overrun_limit),
             metrics,
             seq: 0,
@@ -109,6 +116,15 @@ impl SamplerCycle {
     /// When the next cycle is due.
     pub(crate) fn deadline(&self) -> Instant {
         self.cadence.deadline()
+    }
+
+    /// Sleeps on the tokio timer until the next cycle is due.
+    pub(crate) async fn sleep_until_due(&mut self) {
+        let deadline = self.cadence.deadline();
+        if self.timer.deadline() != deadline {
+            self.timer.as_mut().reset(deadline);
+        }
+        self.timer.as_mut().await;
     }
 
     pub(crate) fn metrics(&self) -> &MetricsWriter {
@@ -173,18 +189,22 @@ impl SamplerCycle {
         // The borrow `wait_for` returns is dropped inside: only whether it succeeded matters.
         let handled_by_motion =
             async { handled.wait_for(|s| s.handled_seq >= seq).await.map(|_| ()) };
-        let waited = tokio::time::timeout_at(by, handled_by_motion).await;
-        let confirmed = match waited {
-            Ok(Ok(())) => {
-                record.latency = Some(Instant::now().saturating_duration_since(sample.taken_at));
-                true
-            }
-            Ok(Err(_)) => {
-                // The motion actor has gone (the supervisor notices and shuts down).
-                self.handled = None;
-                false
-            }
-            Err(_) => false,
+        self.timer.as_mut().reset(by);
+        let timer = self.timer.as_mut();
+        let confirmed = tokio::select! {
+            biased;
+            handled = handled_by_motion => match handled {
+                Ok(()) => {
+                    record.latency = Some(Instant::now().saturating_duration_since(sample.taken_at));
+                    true
+                }
+                Err(_) => {
+                    // The motion actor has gone (the supervisor notices and shuts down).
+                    self.handled = None;
+                    false
+                }
+            },
+            () = timer => false,
         };
         if let Some(handled) = &self.handled {
             record.backlog = seq.saturating_sub(handled.borrow().handled_seq);
@@ -218,7 +238,7 @@ pub fn spawn_sampler(
         SamplerCycle::new(counters, config, LoopKind::Tokio, faults, tx, handled);
     let task = tokio::spawn(async move {
         loop {
-            tokio::time::sleep_until(cycle.deadline()).await;
+            cycle.sleep_until_due().await;
             if cycle.run(Instant::now()).await.is_break() {
                 break;
             }
