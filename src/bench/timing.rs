@@ -258,6 +258,47 @@ pub fn run(options: Options, progress: &dyn Fn(&str)) -> Result<Vec<Summary>, St
     Ok(summaries)
 }
 
+/// The aggregate CPU line of /proc/stat: total and stolen jiffies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CpuStat {
+    pub total: u64,
+    pub steal: u64,
+}
+
+impl CpuStat {
+    /// Reads /proc/stat; `None` where it is not Linux's.
+    pub fn read() -> Option<Self> {
+        let stat = std::fs::read_to_string("/proc/stat").ok()?;
+        Self::parse(stat.lines().next()?)
+    }
+
+    /// Parses `cpu user nice system idle iowait irq softirq steal ...`.
+    pub fn parse(line: &str) -> Option<Self> {
+        let mut fields = line.split_whitespace();
+        if fields.next()? != "cpu" {
+            return None;
+        }
+        let values: Vec<u64> = fields
+            .take(8)
+            .map(|f| f.parse().ok())
+            .collect::<Option<_>>()?;
+        Some(CpuStat {
+            total: values.iter().sum(),
+            steal: *values.get(7)?,
+        })
+    }
+
+    /// The share of CPU time between `self` and `later` that the hypervisor gave to others: a
+    /// virtual CPU that is not running cannot wake on time, whatever the guest's scheduler does.
+    pub fn steal_share_until(&self, later: &CpuStat) -> f64 {
+        let total = later.total.saturating_sub(self.total);
+        if total == 0 {
+            return 0.0;
+        }
+        later.steal.saturating_sub(self.steal) as f64 / total as f64
+    }
+}
+
 /// The machine, as the results must state it.
 pub fn machine() -> String {
     let cpus = std::thread::available_parallelism().map_or(0, |n| n.get());
@@ -432,6 +473,9 @@ pub fn targets(options: Options, summaries: &[Summary]) -> Vec<String> {
 pub struct SimSpeed {
     pub simulated_s: f64,
     pub wall_s: f64,
+    /// CPU seconds the process used: on a shared machine the wall time also counts the time
+    /// the process waited for a CPU, this does not.
+    pub cpu_s: f64,
     pub missions: u64,
     pub samples: u64,
 }
@@ -454,6 +498,7 @@ pub fn sim_speed(simulated: Duration) -> Result<SimSpeed, String> {
         .build()
         .map_err(|e| e.to_string())?;
     let wall0 = std::time::Instant::now();
+    let cpu0 = process_cpu_time();
     let (missions, samples, simulated_s) = runtime.block_on(async {
         let start = tokio::time::Instant::now();
         let opened = open(&config).map_err(|e| e.to_string())?;
@@ -496,10 +541,63 @@ pub fn sim_speed(simulated: Duration) -> Result<SimSpeed, String> {
         robot.shutdown().await;
         Ok::<_, String>((done, samples, simulated_s))
     })?;
+    let wall_s = wall0.elapsed().as_secs_f64();
+    let cpu_s = match (cpu0, process_cpu_time()) {
+        (Some(a), Some(b)) => (b - a).as_secs_f64(),
+        _ => f64::NAN,
+    };
     Ok(SimSpeed {
         simulated_s,
-        wall_s: wall0.elapsed().as_secs_f64(),
+        wall_s,
+        cpu_s,
         missions,
         samples,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn steal_is_the_eighth_field_of_the_cpu_line() {
+        let a = CpuStat::parse("cpu  100 0 50 800 10 0 5 35 0 0").unwrap();
+        assert_eq!(
+            a,
+            CpuStat {
+                total: 1000,
+                steal: 35
+            }
+        );
+        let b = CpuStat::parse("cpu  200 0 60 900 10 0 5 135 0 0").unwrap();
+        // 310 jiffies passed, 100 of them stolen.
+        assert!((a.steal_share_until(&b) - 100.0 / 310.0).abs() < 1e-12);
+        assert_eq!(CpuStat::parse("cpu0 1 2 3"), None);
+        assert_eq!(CpuStat::parse("intr 1 2 3 4 5 6 7 8"), None);
+    }
+
+    #[test]
+    fn summaries_are_medians_over_runs() {
+        let run = |p99: f64, cpu: f64| Run {
+            timing: TimingSnapshot {
+                lateness: Percentiles {
+                    count: 10,
+                    p99_us: p99,
+                    ..Percentiles::default()
+                },
+                ..TimingSnapshot::default()
+            },
+            process_cpu_per_s: cpu,
+            thread_cpu_per_s: None,
+        };
+        let s = summarise(
+            Condition::Idle,
+            LoopKind::Tokio,
+            &[run(30.0, 0.01), run(10.0, 0.03), run(500.0, 0.02)],
+        );
+        assert_eq!(s.lateness.p99_us, 30.0);
+        assert_eq!(s.lateness.count, 30);
+        assert_eq!(s.process_cpu_per_s, 0.02);
+        assert_eq!(s.thread_cpu_per_s, None);
+    }
 }
