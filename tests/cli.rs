@@ -35,6 +35,24 @@ fn bad_values_exit_2_naming_key_value_and_what_is_allowed() {
             "from 1 to 1000",
         ),
         (
+            "[sampler]\nloop = \"dedicated-thread\"\npriority = 120\n",
+            "sampler.priority",
+            "120",
+            "SCHED_FIFO priority from 1 to 99",
+        ),
+        (
+            "[sampler]\ncpu = 3\n",
+            "sampler.cpu",
+            "3",
+            "applies only with sampler.loop = \"dedicated-thread\"",
+        ),
+        (
+            "[watchdog]\noverrun_limit_periods = 1\n",
+            "watchdog.overrun_limit_periods",
+            "1",
+            "2 or more periods",
+        ),
+        (
             "[places]\nfridge = { x_mm = 9000.0, y_mm = 100.0, heading_deg = 0.0 }\n",
             "places.fridge",
             "9000",
@@ -70,6 +88,30 @@ fn an_unknown_controller_mode_is_named_with_the_allowed_ones() {
         all.contains("fuzzy") && all.contains("cross-coupled-pi") && all.contains("independent"),
         "{all}"
     );
+}
+
+#[test]
+fn an_unknown_sampler_loop_is_named_with_the_allowed_ones() {
+    let file = profile("[sampler]\nloop = \"threads\"\n");
+    let out = bedside_with_env(&["config", "check", file.path().to_str().unwrap()], &[]);
+    let all = text(&out);
+    assert_eq!(out.status.code(), Some(2), "{all}");
+    assert!(
+        all.contains("threads") && all.contains("tokio") && all.contains("dedicated-thread"),
+        "{all}"
+    );
+}
+
+#[test]
+fn run_fast_runs_a_dedicated_thread_profile_on_the_tokio_loop_and_says_so() {
+    let out = bedside_with_env(
+        &["run", "--fast"],
+        &[("BEDSIDE__SAMPLER__LOOP", "dedicated-thread")],
+    );
+    let all = text(&out);
+    assert!(out.status.success(), "{all}");
+    assert!(all.contains("replaced by \"tokio\""), "{all}");
+    assert!(all.contains("timing: tokio loop"), "{all}");
 }
 
 #[test]

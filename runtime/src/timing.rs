@@ -225,9 +225,10 @@ impl DurationHistogram {
     }
 }
 
-/// Which implementation runs the sampler cycle (`[sampler] loop`).
+/// Which implementation runs the sampler cycle (`[sampler] loop`). Read from a string so that an
+/// unknown name is answered with the known ones.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
+#[serde(rename_all = "kebab-case", try_from = "String")]
 pub enum LoopKind {
     /// A tokio task on the runtime's timer (millisecond granularity); the only one that runs on a
     /// paused clock.
@@ -235,6 +236,23 @@ pub enum LoopKind {
     Tokio,
     /// A dedicated thread sleeping to absolute deadlines with `clock_nanosleep`.
     DedicatedThread,
+}
+
+impl LoopKind {
+    pub const ALL: [LoopKind; 2] = [LoopKind::Tokio, LoopKind::DedicatedThread];
+}
+
+impl TryFrom<String> for LoopKind {
+    type Error = String;
+
+    fn try_from(name: String) -> Result<Self, Self::Error> {
+        Self::ALL
+            .into_iter()
+            .find(|k| k.to_string() == name)
+            .ok_or_else(|| {
+                format!("unknown sampler loop `{name}`: expected \"tokio\" or \"dedicated-thread\"")
+            })
+    }
 }
 
 impl std::fmt::Display for LoopKind {
@@ -634,6 +652,20 @@ mod tests {
         assert_eq!(metrics.thread_cpu(), Some(1.5));
         metrics.reset();
         assert_eq!(metrics.snapshot().cycles, 0);
+    }
+
+    #[test]
+    fn loop_kinds_read_by_name_and_an_unknown_one_lists_the_known() {
+        assert_eq!(
+            LoopKind::try_from("dedicated-thread".to_string()),
+            Ok(LoopKind::DedicatedThread)
+        );
+        assert_eq!(LoopKind::try_from("tokio".to_string()), Ok(LoopKind::Tokio));
+        let e = LoopKind::try_from("threads".to_string()).unwrap_err();
+        assert!(
+            e.contains("threads") && e.contains("dedicated-thread"),
+            "{e}"
+        );
     }
 
     #[test]
