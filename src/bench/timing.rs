@@ -11,7 +11,7 @@ use crate::backends::open;
 use crate::settings::BedsideConfig;
 use crate::supervisor::Robot;
 use bedside_mission::{Mission, MissionEvent};
-use bedside_runtime::actors::control_thread::process_cpu_time;
+use bedside_runtime::actors::control_thread::{pin_to_cpu, process_cpu_time};
 use bedside_runtime::timing::{LoopKind, Percentiles, TimingSnapshot, median};
 use std::time::Duration;
 
@@ -178,22 +178,8 @@ impl CpuHog {
             .spawn()
             .map_err(|e| format!("cannot start the CPU hog: {e}"))?;
         let hog = CpuHog { child };
-        // SAFETY: a zeroed cpu_set_t is empty; `cpu` is below CPU_SETSIZE (it is 0 or 1).
-        let rc = unsafe {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            libc::CPU_SET(cpu, &mut set);
-            libc::sched_setaffinity(
-                hog.child.id() as libc::pid_t,
-                std::mem::size_of::<libc::cpu_set_t>(),
-                &set,
-            )
-        };
-        if rc != 0 {
-            return Err(format!(
-                "cannot pin the CPU hog to CPU {cpu}: {}",
-                std::io::Error::last_os_error()
-            ));
-        }
+        pin_to_cpu(hog.child.id() as libc::pid_t, cpu)
+            .map_err(|e| format!("cannot pin the CPU hog to CPU {cpu}: {e}"))?;
         Ok(hog)
     }
 }

@@ -224,7 +224,7 @@ fn apply_realtime(options: RealtimeOptions) -> RealtimeReport {
         }
     };
     if let Some(cpu) = options.cpu {
-        outcome(format!("pinned to CPU {cpu}"), pin_to_cpu(cpu));
+        outcome(format!("pinned to CPU {cpu}"), pin_to_cpu(0, cpu));
     }
     if options.lock_memory {
         outcome("memory locked (mlockall)".into(), lock_memory());
@@ -238,7 +238,8 @@ fn apply_realtime(options: RealtimeOptions) -> RealtimeReport {
     report
 }
 
-fn pin_to_cpu(cpu: usize) -> Result<(), std::io::Error> {
+/// Pins thread or process `pid` (0: the calling thread) to `cpu`.
+pub fn pin_to_cpu(pid: libc::pid_t, cpu: usize) -> Result<(), std::io::Error> {
     if cpu >= libc::CPU_SETSIZE as usize {
         return Err(std::io::Error::new(
             std::io::ErrorKind::InvalidInput,
@@ -250,7 +251,7 @@ fn pin_to_cpu(cpu: usize) -> Result<(), std::io::Error> {
     let rc = unsafe {
         let mut set: libc::cpu_set_t = std::mem::zeroed();
         libc::CPU_SET(cpu, &mut set);
-        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+        libc::sched_setaffinity(pid, std::mem::size_of::<libc::cpu_set_t>(), &set)
     };
     if rc == 0 {
         Ok(())
