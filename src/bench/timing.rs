@@ -92,6 +92,20 @@ fn config_for(options: Options, loop_kind: LoopKind) -> Result<BedsideConfig, St
         config.sampler.cpu = Some(LOOP_CPU);
         config.sampler.priority = options.priority;
     }
+    // The safety bounds are counted in periods; at 1 ms the defaults (2 periods stale, 10
+    // overruns) are a few milliseconds, and one host stall would stop the robot — or fail its
+    // start — and the run would measure an idle loop instead of one stepping and commanding. The
+    // benchmark holds both at no less than their 50 ms values in time (100 ms stale, 500 ms of
+    // overruns); it still counts every missed tick and overrun.
+    let periods_in = |d: Duration| (d.as_millis() / options.period.as_millis().max(1)) as u32;
+    config.watchdog.stale_after_periods = config
+        .watchdog
+        .stale_after_periods
+        .max(periods_in(Duration::from_millis(100)));
+    config.watchdog.overrun_limit_periods = config
+        .watchdog
+        .overrun_limit_periods
+        .max(periods_in(Duration::from_millis(500)));
     // The default fetch-and-home missions keep the controller stepping and commanding; long
     // dwell-free runs are repeated below for as long as the run lasts.
     config.missions.load_dwell_ms = 0;
