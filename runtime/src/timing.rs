@@ -364,6 +364,17 @@ impl LoopStats {
         self.cycles == 0
     }
 
+    /// Empties the statistics in place, keeping the histograms' memory (no allocation).
+    pub fn clear(&mut self) {
+        self.lateness.reset();
+        self.latency.reset();
+        self.cycles = 0;
+        self.missed_ticks = 0;
+        self.overruns = 0;
+        self.unconfirmed = 0;
+        self.max_backlog = 0;
+    }
+
     pub fn lateness(&self) -> &DurationHistogram {
         &self.lateness
     }
@@ -410,7 +421,8 @@ pub struct LoopMetrics {
 ///
 /// It only ever *tries* the lock: when a reader holds it (computing percentiles for a status
 /// request), the cycle goes into a private spill that is merged at the next cycle that gets
-/// the lock. So the control path is wait-free, and no cycle is lost.
+/// the lock. So the control path is wait-free, and no cycle is lost. The spill is allocated the
+/// first time it is needed and then reused.
 #[derive(Debug)]
 pub struct MetricsWriter {
     shared: Arc<SharedStats>,
@@ -440,7 +452,7 @@ impl MetricsWriter {
             Ok(mut stats) => {
                 if let Some(spill) = self.spill.as_mut().filter(|s| !s.is_empty()) {
                     stats.merge(spill);
-                    **spill = LoopStats::default();
+                    spill.clear();
                 }
                 stats.record(cycle);
             }
@@ -648,6 +660,14 @@ mod tests {
         assert_eq!(s.max_sample_backlog, 1);
         assert_eq!(s.sample_to_command.count, 1);
         assert_eq!(s.loop_thread_cpu_s, None);
+        // A second spill reuses the first one's memory and is merged the same way.
+        {
+            let _reader = metrics.shared.stats.lock().unwrap();
+            writer.record(&cycle);
+        }
+        writer.record(&CycleRecord::default());
+        assert_eq!(metrics.snapshot().cycles, 4);
+        assert_eq!(metrics.snapshot().overruns, 2);
         writer.set_thread_cpu(Duration::from_millis(1500));
         assert_eq!(metrics.thread_cpu(), Some(1.5));
         metrics.reset();
