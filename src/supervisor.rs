@@ -5,6 +5,9 @@ use crate::backends::{Devices, start_pose};
 use crate::settings::BedsideConfig;
 use bedside_mission::{MissionHandle, MissionStore, QueueConfig, QueueLinks, spawn_mission_queue};
 use bedside_runtime::actors::condition_channel;
+use bedside_runtime::actors::control_thread::{
+    ControlThread, RealtimeOptions, spawn_control_thread,
+};
 use bedside_runtime::actors::modes::{ModeHandle, ModeWiring, spawn_modes};
 use bedside_runtime::actors::motion::{MotionChecks, MotionHandle, spawn_motion};
 use bedside_runtime::actors::odometer::{OdometerHandle, spawn_odometer};
@@ -12,13 +15,14 @@ use bedside_runtime::actors::relocaliser::{
     RelocaliserConfig, RelocaliserHandle, spawn_relocaliser,
 };
 use bedside_runtime::actors::sampler::{
-    SamplerChecks, SamplerHandle, sample_channel, spawn_sampler,
+    SamplerChecks, SamplerConfig, SamplerHandle, sample_channel, spawn_sampler,
 };
 use bedside_runtime::actors::watchdog::{WatchdogConfig, WatchdogHandle, spawn_watchdog};
 use bedside_runtime::controller::ControllerParams;
 use bedside_runtime::joystick::JoystickMapper;
 use bedside_runtime::navigate::Navigator;
 use bedside_runtime::plausibility::{JumpLimit, StallMonitor};
+use bedside_runtime::timing::{LoopKind, TimingSnapshot};
 use std::time::Duration;
 use tokio::task::JoinSet;
 
@@ -37,6 +41,9 @@ pub struct Robot {
     pub modes: ModeHandle,
     pub missions: MissionHandle,
     tasks: JoinSet<&'static str>,
+    /// The dedicated control thread, when `[sampler] loop = "dedicated-thread"`.
+    control_thread: Option<ControlThread>,
+    period: Duration,
 }
 
 /// Why the robot did not start.
@@ -49,13 +56,17 @@ pub enum StartError {
     },
     #[error("the mission queue did not start: {0}")]
     Missions(String),
+    #[error("{0}")]
+    ControlThread(String),
 }
 
 /// How the robot stopped.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct ShutdownReport {
     /// Whether the motion actor confirmed the stop command was written.
     pub motors_stopped: bool,
+    /// The control loop's timing over the whole run.
+    pub timing: TimingSnapshot,
 }
 
 impl Robot {
@@ -136,21 +147,6 @@ impl Robot {
             ),
             condition: counters_condition,
         };
-        let (sampler, task) = spawn_sampler(
-            devices.counters,
-            period,
-            watchdog.reporter(),
-            sampler_checks,
-            sample_tx,
-        );
-        track(&mut tasks, "sampler", task);
-        let (odometer, task) = spawn_odometer(
-            config.platform.geometry(),
-            start_pose(config),
-            sampler.subscribe(),
-        );
-        track(&mut tasks, "odometer", task);
-        let params = ControllerParams::new(&config.controller, &config.platform, period);
         let motion_checks = MotionChecks {
             stall: StallMonitor::new(
                 config.watchdog.stall_after(),
@@ -158,15 +154,70 @@ impl Robot {
             ),
             condition: drives_condition,
         };
-        let (motion, task) = spawn_motion(
-            params,
-            devices.motors,
+        let sampler_config = SamplerConfig {
+            period,
+            overrun_limit: config.watchdog.overrun_limit_periods,
+        };
+        let params = ControllerParams::new(&config.controller, &config.platform, period);
+        let start_motion = {
+            let (samples, safety, faults) =
+                (sample_rx.clone(), watchdog.subscribe(), watchdog.reporter());
+            move || {
+                spawn_motion(
+                    params,
+                    devices.motors,
+                    samples,
+                    safety,
+                    faults,
+                    motion_checks,
+                )
+            }
+        };
+        // The motion actor runs where the sampler cycle runs, so that sample → step → command
+        // stays on one thread in the dedicated-thread loop.
+        let (sampler, motion, control_thread) = match config.sampler.loop_kind {
+            LoopKind::Tokio => {
+                let (motion, task) = start_motion();
+                track(&mut tasks, "motion", task);
+                let (sampler, task) = spawn_sampler(
+                    devices.counters,
+                    sampler_checks,
+                    sampler_config,
+                    watchdog.reporter(),
+                    sample_tx,
+                    Some(motion.subscribe_status()),
+                );
+                track(&mut tasks, "sampler", task);
+                (sampler, motion, None)
+            }
+            LoopKind::DedicatedThread => {
+                let options = RealtimeOptions {
+                    priority: config.sampler.priority,
+                    lock_memory: config.sampler.lock_memory,
+                    cpu: config.sampler.cpu,
+                };
+                let spawned = spawn_control_thread(
+                    devices.counters,
+                    sampler_checks,
+                    sampler_config,
+                    options,
+                    watchdog.reporter(),
+                    sample_tx,
+                    start_motion,
+                )
+                .await
+                .map_err(|e| StartError::ControlThread(e.to_string()))?;
+                track(&mut tasks, "motion", spawned.motion_task);
+                track(&mut tasks, "sampler", spawned.thread_task);
+                (spawned.sampler, spawned.motion, Some(spawned.thread))
+            }
+        };
+        let (odometer, task) = spawn_odometer(
+            config.platform.geometry(),
+            start_pose(config),
             sampler.subscribe(),
-            watchdog.subscribe(),
-            watchdog.reporter(),
-            motion_checks,
         );
-        track(&mut tasks, "motion", task);
+        track(&mut tasks, "odometer", task);
         let navigator = Navigator {
             geometry: config.platform.geometry(),
             motion: motion.clone(),
@@ -207,8 +258,11 @@ impl Robot {
                 Ok(spawned) => spawned,
                 Err(e) => {
                     // Nothing has moved yet; stop what was started, motors first.
-                    let _ = tokio::time::timeout(STOP_CONFIRM_TIMEOUT, motion.halt()).await;
+                    let _ = tokio::time::timeout(stop_confirm_timeout(period), motion.halt()).await;
                     tasks.shutdown().await;
+                    if let Some(thread) = control_thread {
+                        join_control_thread(thread).await;
+                    }
                     return Err(StartError::Missions(e.to_string()));
                 }
             };
@@ -222,6 +276,8 @@ impl Robot {
             modes,
             missions,
             tasks,
+            control_thread,
+            period,
         })
     }
 
@@ -238,7 +294,7 @@ impl Robot {
     /// Stops the motors first, then every actor.
     pub async fn shutdown(mut self) -> ShutdownReport {
         let motors_stopped = matches!(
-            tokio::time::timeout(STOP_CONFIRM_TIMEOUT, self.motion.halt()).await,
+            tokio::time::timeout(stop_confirm_timeout(self.period), self.motion.halt()).await,
             Ok(Ok(()))
         );
         if motors_stopped {
@@ -247,7 +303,30 @@ impl Robot {
             tracing::error!("the motion actor did not confirm the stop; its devices stop on drop");
         }
         self.tasks.shutdown().await;
-        ShutdownReport { motors_stopped }
+        if let Some(thread) = self.control_thread.take() {
+            join_control_thread(thread).await;
+        }
+        ShutdownReport {
+            motors_stopped,
+            timing: self.sampler.metrics().snapshot(),
+        }
+    }
+}
+
+/// How long shutdown waits for the motion actor to confirm the stop: on the dedicated thread it
+/// handles the halt at its next cycle, up to a period away.
+fn stop_confirm_timeout(period: Duration) -> Duration {
+    STOP_CONFIRM_TIMEOUT.max(period * 2)
+}
+
+/// Stops the control thread and waits for it off the async workers (it ends at its next
+/// wake-up, within a period).
+async fn join_control_thread(thread: ControlThread) {
+    if tokio::task::spawn_blocking(move || thread.stop_and_join())
+        .await
+        .is_err()
+    {
+        tracing::error!("could not wait for the control thread to end");
     }
 }
 

@@ -25,6 +25,7 @@ pub mod plausibility;
 pub mod pose;
 pub mod relocalise;
 pub mod settings;
+pub mod timing;
 pub mod umbmark;
 pub mod wheels;
 

@@ -29,6 +29,7 @@ use bedside_runtime::actors::motion::MotionHandle;
 use bedside_runtime::actors::odometer::OdometerHandle;
 use bedside_runtime::actors::watchdog::WatchdogHandle;
 use bedside_runtime::settings::Checker;
+use bedside_runtime::timing::LoopMetrics;
 use serde::{Deserialize, Serialize};
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -111,6 +112,8 @@ pub struct ApiState {
     pub odometer: OdometerHandle,
     pub modes: ModeHandle,
     pub speeds: watch::Receiver<WheelPair<f64>>,
+    /// The control loop's timing statistics.
+    pub timing: LoopMetrics,
 }
 
 impl ApiState {
@@ -122,6 +125,7 @@ impl ApiState {
             odometer: robot.odometer.clone(),
             modes: robot.modes.clone(),
             speeds: status::track_speeds(robot.sampler.subscribe(), mm_per_pulse),
+            timing: robot.sampler.metrics().clone(),
         }
     }
 }

@@ -368,6 +368,19 @@ impl SimHandle {
         self.link.changed.notify_waiters();
     }
 
+    /// Makes every counter read take `delay` (zero: none), as a slow bus or a busy drive would:
+    /// how tests provoke control-loop overruns.
+    /// (The `delayed-counters` fault, in whole milliseconds.)
+    pub fn set_counter_read_delay(&self, delay: Duration) {
+        let delay_ms = u64::try_from(delay.as_millis()).unwrap_or(u64::MAX);
+        let fault = SimFault::DelayedCounters { delay_ms };
+        if delay_ms == 0 {
+            self.clear(fault);
+        } else {
+            self.inject(fault);
+        }
+    }
+
     /// Runs `f` on the world at the current time, then wakes the bumper watcher, since `f` may
     /// have moved obstacles or changed the command. `f` must not call back into the simulator
     /// (the world is locked while it runs).
