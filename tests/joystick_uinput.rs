@@ -97,7 +97,11 @@ async fn a_uinput_gamepad_drives_the_robot_and_unplugging_it_stops_it() {
     drop(reader);
     pad.emit(&[press(307, false), stick_y(0)]).unwrap();
 
-    let config = common::config();
+    let mut config = common::config();
+    // The guest this runs in emulates its CPU (qemu TCG) on a shared machine: scheduling gaps of
+    // 100–200 ms happen there and would trip the staleness bound (2 periods) with nothing wrong
+    // (as in tests/odrive_can.rs). This test is about the input device, not the watchdog.
+    config.watchdog.stale_after_periods = 6;
     let mut opened = bedside::open(&config).expect("sim backend opens");
     let joystick =
         EvdevJoystick::open(Some(&path), [1, 0], BTN_TR).expect("the pad opens through evdev");
@@ -130,13 +134,26 @@ async fn a_uinput_gamepad_drives_the_robot_and_unplugging_it_stops_it() {
         );
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
+    // Stopped by the pad going away, not by a fault.
+    assert_eq!(
+        robot.watchdog.safety(),
+        bedside_runtime::actors::Safety::Clear
+    );
+    assert!(
+        matches!(robot.modes.mode(), Mode::Manual { .. }),
+        "{:?}",
+        robot.modes.mode()
+    );
     robot.shutdown().await;
 }
 
 async fn wait(robot: &Robot, wanted: impl Fn(&Mode) -> bool) {
     let mut modes = robot.modes.subscribe();
-    tokio::time::timeout(Duration::from_secs(20), modes.wait_for(|m| wanted(m)))
-        .await
-        .expect("the mode changes")
-        .expect("the mode actor runs");
+    let waited = tokio::time::timeout(Duration::from_secs(20), modes.wait_for(|m| wanted(m))).await;
+    assert!(
+        matches!(waited, Ok(Ok(_))),
+        "the mode did not change: it is {:?}, safety {:?}",
+        robot.modes.mode(),
+        robot.watchdog.safety()
+    );
 }
