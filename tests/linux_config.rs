@@ -33,18 +33,15 @@ fn bad_linux_values_exit_2_naming_each() {
         .replace("period_ns = 50000 ", "period_ns = 5 ")
         .replace("lines = [5, 6, 16, 26]", "lines = [5, 6, 16, 23]")
         .replace("debounce_ms = 20 ", "debounce_ms = 900 ");
-    let file = profile(&bad);
-    let out = bedside(&["config", "check", file.path().to_str().unwrap()]);
-    let all = text(&out);
-    assert_eq!(out.status.code(), Some(2), "{all}");
-    for key in [
-        "`linux.counters.ls7366r.right.spi` = \"/dev/spidev0.0\"",
-        "`linux.motors.pwm.period_ns` = 5",
-        "`linux.bumpers.debounce_ms` = 900",
-        "`linux.motors.left.direction_line` = 23",
-    ] {
-        assert!(all.contains(key), "{key} not named in: {all}");
-    }
+    assert_refused_naming(
+        &bad,
+        &[
+            "`linux.counters.ls7366r.right.spi` = \"/dev/spidev0.0\"",
+            "`linux.motors.pwm.period_ns` = 5",
+            "`linux.bumpers.debounce_ms` = 900",
+            "`linux.motors.left.direction_line` = 23",
+        ],
+    );
 }
 
 #[test]

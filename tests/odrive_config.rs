@@ -28,17 +28,14 @@ fn bad_odrive_values_exit_2_naming_each() {
         .replace("node_id = 1", "node_id = 64")
         .replace("keepalive_ms = 50 ", "keepalive_ms = 500 ")
         .replace("direction = 1 ", "direction = 2 ");
-    let file = profile(&bad);
-    let out = bedside(&["config", "check", file.path().to_str().unwrap()]);
-    let all = text(&out);
-    assert_eq!(out.status.code(), Some(2), "{all}");
-    for key in [
-        "`odrive.right.node_id` = 64",
-        "`odrive.keepalive_ms` = 500",
-        "`odrive.left.direction` = 2",
-    ] {
-        assert!(all.contains(key), "{key} not named in: {all}");
-    }
+    assert_refused_naming(
+        &bad,
+        &[
+            "`odrive.right.node_id` = 64",
+            "`odrive.keepalive_ms` = 500",
+            "`odrive.left.direction` = 2",
+        ],
+    );
 }
 
 #[test]

@@ -36,3 +36,20 @@ pub fn profile(toml: &str) -> tempfile::NamedTempFile {
     f.write_all(toml.as_bytes()).expect("write profile");
     f
 }
+
+/// `bedside config check` on a temporary profile holding `toml`.
+pub fn check_profile(toml: &str) -> Output {
+    let file = profile(toml);
+    let path = file.path().to_str().expect("temp path is UTF-8");
+    bedside(&["config", "check", path])
+}
+
+/// Checks `toml` and requires exit 2 with every one of `keys` named in the output.
+pub fn assert_refused_naming(toml: &str, keys: &[&str]) {
+    let out = check_profile(toml);
+    let all = text(&out);
+    assert_eq!(out.status.code(), Some(2), "{all}");
+    for key in keys {
+        assert!(all.contains(key), "{key} not named in: {all}");
+    }
+}
