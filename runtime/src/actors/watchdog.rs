@@ -130,7 +130,10 @@ pub fn spawn_watchdog(
         // still stale even just after a sample arrived.
         let mut last_gap = Duration::ZERO;
         // Re-armed after each stale report so a dead sampler does not spin this loop.
-        let mut stale_check_at = last_sample_at + config.stale_after;
+        // One timer, moved on each sample rather than made anew every loop: the watchdog wakes
+        // once per sample and this is on that path.
+        let stale_check = tokio::time::sleep_until(last_sample_at + config.stale_after);
+        tokio::pin!(stale_check);
         let mut bumpers_failed = false;
         loop {
             tokio::select! {
@@ -158,13 +161,13 @@ pub fn spawn_watchdog(
                     if let Some(sample) = *samples.borrow_and_update() {
                         last_gap = sample.taken_at.saturating_duration_since(last_sample_at);
                         last_sample_at = sample.taken_at.max(last_sample_at);
-                        stale_check_at = last_sample_at + config.stale_after;
+                        stale_check.as_mut().reset(last_sample_at + config.stale_after);
                     }
                 }
-                () = tokio::time::sleep_until(stale_check_at) => {
+                () = &mut stale_check => {
                     let age = Instant::now().saturating_duration_since(last_sample_at);
                     latch(Fault::StaleSamples { age_ms: age.as_millis() as u64 });
-                    stale_check_at = Instant::now() + config.stale_after;
+                    stale_check.as_mut().reset(Instant::now() + config.stale_after);
                 }
                 request = request_rx.recv() => match request {
                     Some(Request::Reset(reply)) => {
