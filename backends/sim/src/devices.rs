@@ -160,17 +160,27 @@ pub struct SimCounters {
 #[async_trait]
 impl WheelCounters for SimCounters {
     async fn read(&mut self) -> HalResult<CounterReading> {
-        let delay = self
-            .link
-            .shared_at(Instant::now(), |s| s.faults.counter_delay(s.world.time()));
-        if !delay.is_zero() {
-            tokio::time::sleep(delay).await;
-        }
-        let taken_at = Instant::now();
-        let counts = self.link.shared_at(taken_at, |s| {
+        let read = |s: &mut Shared| {
             let (truth, t) = (s.world.counts(), s.world.time());
             s.faults.read_counters(truth, t)
-        })?;
+        };
+        // One lock and one advance of the world per read, unless a delay is injected.
+        let now = Instant::now();
+        let (delay, counts) =
+            self.link
+                .shared_at(now, |s| match s.faults.counter_delay(s.world.time()) {
+                    delay if delay.is_zero() => (delay, Some(read(s))),
+                    delay => (delay, None),
+                });
+        if let Some(counts) = counts {
+            return Ok(CounterReading {
+                counts: counts?,
+                taken_at: now,
+            });
+        }
+        tokio::time::sleep(delay).await;
+        let taken_at = Instant::now();
+        let counts = self.link.shared_at(taken_at, read)?;
         Ok(CounterReading { counts, taken_at })
     }
 }
@@ -186,17 +196,23 @@ impl WheelMotors for SimMotors {
     /// Advances under the old command up to now, then switches: a command acts from the instant
     /// it is given.
     async fn command(&mut self, command: WheelPair<DriveCommand>) -> HalResult<()> {
-        let silent = self.link.shared_at(Instant::now(), |s| {
+        let (silent, was_at_rest) = self.link.shared_at(Instant::now(), |s| {
             let silent = s.faults.drive_silent(s.world.time());
+            let was_at_rest = s.world.is_at_rest();
             // A silent drive's own command watchdog brings it to zero drive.
             s.world.set_command(if silent {
                 WheelPair::splat(DriveCommand::STOP)
             } else {
                 command
             });
-            silent
+            (silent, was_at_rest)
         });
-        self.link.changed.notify_waiters();
+        // The contact bound holds whatever the command (see
+        // `SimWorld::time_until_possible_contact_change`): only a world at rest, whose watcher
+        // waits on no bound at all, needs to be woken.
+        if was_at_rest {
+            self.link.changed.notify_waiters();
+        }
         if silent {
             return Err(Faults::silent_drive_error());
         }
@@ -205,7 +221,6 @@ impl WheelMotors for SimMotors {
             right = command.right.fraction(),
             "sim command"
         );
-        self.link.changed.notify_waiters();
         Ok(())
     }
 }
@@ -226,7 +241,7 @@ impl Bumpers for SimBumpers {
     }
 
     /// Sleeps on the world's contact bound (at least one physics step, at most a second), waking
-    /// early when the command changes. Cancel-safe: `last` only changes when a state is returned,
+    /// early when a world at rest is given a command or obstacles change. Cancel-safe: `last` only changes when a state is returned,
     /// so a dropped call loses nothing and the next call picks the change up.
     async fn next_change(&mut self) -> HalResult<BumperState> {
         let changed = Arc::clone(&self.link.changed);

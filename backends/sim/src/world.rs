@@ -292,6 +292,10 @@ impl SimWorld {
         if self.blocked {
             return true;
         }
+        // Checked on every physics sub-step: the cheap test first.
+        if self.wheels.left.speed_rad_s != 0.0 || self.wheels.right.speed_rad_s != 0.0 {
+            return false;
+        }
         let command = self.quantised_command();
         let friction = self.friction_per_wheel();
         Wheel::BOTH.iter().all(|&w| {
@@ -325,15 +329,17 @@ impl SimWorld {
         self.blocked = false;
     }
 
-    /// A conservative bound on how long the bumper state cannot change under the current command:
-    /// `None` at rest (only a new command can change anything), zero when a switch is closed or
-    /// the shell touches (rotation or release can change it at any moment: poll), otherwise the
-    /// gap to the nearest obstacle over an upper bound of the centre's speed.
+    /// A conservative bound on how long the bumper state cannot change, whatever commands are
+    /// given meanwhile: `None` at rest (only a new command can change anything), zero when a
+    /// switch is closed or the shell touches (rotation or release can change it at any moment:
+    /// poll), otherwise the gap to the nearest obstacle over an upper bound of the centre's speed.
     ///
     /// The speed bound: a wheel's speed stays between its current speed and its motor target, and
-    /// a target's magnitude is at most `ω_full · (|u| + f)` (friction adds to the drive while a
-    /// wheel is braked against its turning direction), with `f` every load at full strength; the
-    /// centre moves no faster than the faster rim at the larger true radius.
+    /// a target's magnitude is at most `ω_full · (1 + f)` — full command, so that a new command
+    /// never shortens the bound and the bumper watcher need not wake for each one (the control
+    /// loop gives one every sample) — with friction `f` adding to the drive while a wheel is
+    /// braked against its turning direction, every load at full strength; the centre moves no
+    /// faster than the faster rim at the larger true radius.
     pub fn time_until_possible_contact_change(&self) -> Option<Duration> {
         if self.is_at_rest() {
             return None;
@@ -342,11 +348,9 @@ impl SimWorld {
         if self.bumpers.any_closed() || gap.is_nan() || gap <= 0.0 {
             return Some(Duration::ZERO);
         }
-        let command = self.quantised_command();
         let max_friction =
             self.friction + self.loads.iter().map(|l| l.fraction.max(0.0)).sum::<f64>();
-        let max_target = self.motor.full_speed_rad_s
-            * (command.left.abs().max(command.right.abs()) + max_friction);
+        let max_target = self.motor.full_speed_rad_s * (1.0 + max_friction);
         let max_speed = self
             .wheels
             .left

@@ -205,13 +205,15 @@ proptest! {
     #![proptest_config(ProptestConfig::with_cases(48))]
 
     /// Stepping by the bound never skips a change of the bumper state: on a clone, the state stays
-    /// the same at every fine sub-step strictly inside each bound.
+    /// the same at every fine sub-step strictly inside each bound — even when the command
+    /// changes within the bound (the control loop's commands do not wake the bumper watcher).
     #[test]
     fn contact_bound_never_hides_a_change(
         x_min in 1500.0..4000.0_f64, width in 200.0..1500.0_f64,
         y_min in 300.0..3000.0_f64, depth in 200.0..1000.0_f64,
         right_diameter in 112.0..116.0_f64,
         commands in prop::collection::vec((-1.0..1.0_f64, -1.0..1.0_f64, 200_u64..2500), 1..6),
+        switch in (-1.0..1.0_f64, -1.0..1.0_f64),
     ) {
         let mut s = SimSettings::paper();
         s.right_wheel_diameter_mm = Some(right_diameter);
@@ -231,6 +233,9 @@ proptest! {
                 let mut probe = w.clone();
                 let mut elapsed = fine;
                 while elapsed < bound {
+                    if elapsed >= bound / 2 {
+                        probe.set_command(WheelPair::new(DriveCommand::new(switch.0), DriveCommand::new(switch.1)));
+                    }
                     probe.advance(fine);
                     prop_assert_eq!(probe.bumpers(), before, "changed {:?} into a {:?} bound", elapsed, bound);
                     elapsed += fine;
