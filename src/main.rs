@@ -156,6 +156,10 @@ enum BenchCommand {
         /// CAP_SYS_NICE, falls back with a warning).
         #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u8).range(0..=99))]
         priority: u8,
+        /// The dedicated thread wakes this many µs before each deadline, then sleeps the rest
+        /// (`[sampler] wake_ahead_us`; 0: straight to the deadline). Less than the period.
+        #[arg(long, default_value_t = 0)]
+        wake_ahead_us: u64,
     },
     /// How many times faster than real time the simulator runs an hour of missions (paused clock).
     SimSpeed {
@@ -281,12 +285,14 @@ fn main() -> ExitCode {
                     seconds,
                     runs,
                     priority,
+                    wake_ahead_us,
                 },
         } => bench_timing(bedside::bench::timing::Options {
             period,
             seconds,
             runs: runs as usize,
             priority,
+            wake_ahead_us,
         }),
         Command::Bench {
             command: BenchCommand::SimSpeed { minutes },

@@ -9,7 +9,7 @@ use bedside_runtime::actors::control_thread::{
     ControlThread, RealtimeOptions, spawn_control_thread,
 };
 use bedside_runtime::actors::modes::{ModeHandle, ModeWiring, spawn_modes};
-use bedside_runtime::actors::motion::{MotionChecks, MotionHandle, spawn_motion};
+use bedside_runtime::actors::motion::{self, MotionChecks, MotionHandle};
 use bedside_runtime::actors::odometer::{OdometerHandle, spawn_odometer};
 use bedside_runtime::actors::relocaliser::{
     RelocaliserConfig, RelocaliserHandle, spawn_relocaliser,
@@ -159,42 +159,34 @@ impl Robot {
             overrun_limit: config.watchdog.overrun_limit_periods,
         };
         let params = ControllerParams::new(&config.controller, &config.platform, period);
-        let start_motion = {
-            let (samples, safety, faults) =
-                (sample_rx.clone(), watchdog.subscribe(), watchdog.reporter());
-            move || {
-                spawn_motion(
-                    params,
-                    devices.motors,
-                    samples,
-                    safety,
-                    faults,
-                    motion_checks,
-                )
-            }
-        };
-        // The motion actor runs where the sampler cycle runs, so that sample → step → command
-        // stays on one thread in the dedicated-thread loop.
-        let (sampler, motion, control_thread) = match config.sampler.loop_kind {
+        // The motion stage is owned by the control loop, which calls it with each sample: sample
+        // → step → command is one call chain, on one thread in the dedicated-thread loop.
+        let (motion, motion_stage) = motion::motion(
+            params,
+            devices.motors,
+            watchdog.subscribe(),
+            watchdog.reporter(),
+            motion_checks,
+        );
+        let (sampler, control_thread) = match config.sampler.loop_kind {
             LoopKind::Tokio => {
-                let (motion, task) = start_motion();
-                track(&mut tasks, "motion", task);
                 let (sampler, task) = spawn_sampler(
                     devices.counters,
                     sampler_checks,
                     sampler_config,
                     watchdog.reporter(),
                     sample_tx,
-                    Some(motion.subscribe_status()),
+                    motion_stage,
                 );
-                track(&mut tasks, "sampler", task);
-                (sampler, motion, None)
+                track(&mut tasks, "control loop", task);
+                (sampler, None)
             }
             LoopKind::DedicatedThread => {
                 let options = RealtimeOptions {
                     priority: config.sampler.priority,
                     lock_memory: config.sampler.lock_memory,
                     cpu: config.sampler.cpu,
+                    wake_ahead: Duration::from_micros(config.sampler.wake_ahead_us),
                 };
                 let spawned = spawn_control_thread(
                     devices.counters,
@@ -203,13 +195,12 @@ impl Robot {
                     options,
                     watchdog.reporter(),
                     sample_tx,
-                    start_motion,
+                    motion_stage,
                 )
                 .await
                 .map_err(|e| StartError::ControlThread(e.to_string()))?;
-                track(&mut tasks, "motion", spawned.motion_task);
-                track(&mut tasks, "sampler", spawned.thread_task);
-                (spawned.sampler, spawned.motion, Some(spawned.thread))
+                track(&mut tasks, "control thread", spawned.thread_task);
+                (spawned.sampler, Some(spawned.thread))
             }
         };
         let (odometer, task) = spawn_odometer(

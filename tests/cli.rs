@@ -47,6 +47,12 @@ fn bad_values_exit_2_naming_key_value_and_what_is_allowed() {
             "applies only with sampler.loop = \"dedicated-thread\"",
         ),
         (
+            "[sampler]\nloop = \"dedicated-thread\"\nperiod_ms = 1\nwake_ahead_us = 1000\n",
+            "sampler.wake_ahead_us",
+            "1000",
+            "fewer microseconds than the period (1000 µs)",
+        ),
+        (
             "[watchdog]\noverrun_limit_periods = 1\n",
             "watchdog.overrun_limit_periods",
             "1",

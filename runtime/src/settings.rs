@@ -179,6 +179,13 @@ pub struct SamplerSettings {
     /// Dedicated thread only: the CPU to pin the loop thread to.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cpu: Option<usize>,
+    /// Dedicated thread only: wake this many microseconds before each deadline, then sleep the
+    /// rest (0: sleep straight to the deadline). A CPU that has idled a whole long period can
+    /// take hundreds of microseconds to wake (a deep C-state; on a VM, a halted vCPU the host
+    /// must reschedule); the short second sleep starts from an awake CPU. Costs one extra
+    /// wake-up per cycle. Less than the period.
+    #[serde(default)]
+    pub wake_ahead_us: u64,
 }
 
 /// The highest SCHED_FIFO priority Linux accepts.
@@ -213,6 +220,16 @@ impl SamplerSettings {
         {
             c.invalid("sampler.cpu", cpu, format!("a CPU number below {MAX_CPUS}"));
         }
+        if self.wake_ahead_us >= self.period_ms.saturating_mul(1000) {
+            c.invalid(
+                "sampler.wake_ahead_us",
+                self.wake_ahead_us,
+                format!(
+                    "fewer microseconds than the period ({} µs)",
+                    self.period_ms.saturating_mul(1000)
+                ),
+            );
+        }
         if self.loop_kind == LoopKind::Tokio {
             // These act on the loop's own thread; a tokio task has none.
             let only_dedicated =
@@ -225,6 +242,9 @@ impl SamplerSettings {
             }
             if let Some(cpu) = self.cpu {
                 c.invalid("sampler.cpu", cpu, only_dedicated);
+            }
+            if self.wake_ahead_us != 0 {
+                c.invalid("sampler.wake_ahead_us", self.wake_ahead_us, only_dedicated);
             }
         }
     }

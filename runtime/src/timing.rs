@@ -11,10 +11,10 @@
 //! * **lateness**: how long after its deadline a cycle woke up;
 //! * **missed tick**: a deadline that passed entirely while the loop was still busy or asleep — it
 //!   is skipped and counted, never made up by a burst of catch-up samples;
-//! * **sample → command latency**: from the counters being latched to the motion actor reporting
-//!   that it has stepped the controller on that sample and written the command;
+//! * **sample → command latency**: from the counters being latched to the motion stage having
+//!   stepped the controller on that sample and written the command (the call returning);
 //! * **overrun**: a cycle that did not finish — woke, read, and had its command written — before
-//!   the next deadline (lateness + work > one period), or whose command was never confirmed.
+//!   the next deadline (lateness + work > one period).
 //!   Every overrun is counted; a run of consecutive overruns past
 //!   `watchdog.overrun_limit_periods` is a [`crate::actors::Fault::Overrun`] and stops the robot.
 
@@ -85,10 +85,9 @@ impl Cadence {
     }
 }
 
-/// Whether a cycle overran: its work did not end before the next deadline, or the command it
-/// should have produced was never confirmed.
-pub fn is_overrun(wake: &Wake, finished: Instant, confirmed: bool) -> bool {
-    !confirmed || finished >= wake.deadline + period_of(wake)
+/// Whether a cycle overran: its work did not end before the next deadline.
+pub fn is_overrun(wake: &Wake, finished: Instant) -> bool {
+    finished >= wake.deadline + period_of(wake)
 }
 
 /// The period implied by a wake (its next deadline less the skipped ones).
@@ -276,11 +275,9 @@ pub struct TimingSnapshot {
     pub missed_ticks: u64,
     /// Cycles that did not finish before the next deadline (see the module docs).
     pub overruns: u64,
-    /// Samples whose command the motion actor had not confirmed within the period.
-    pub unconfirmed: u64,
-    /// Most samples published but not yet stepped by the motion actor at the end of a cycle: the
-    /// depth of the sample "queue" (a `watch`, so at most one is ever pending).
-    pub max_sample_backlog: u64,
+    /// Most requests (plans, halts) waiting for the motion stage at the end of a cycle: the depth
+    /// of the only queue on the control path (samples go through a `watch`, never queued).
+    pub max_request_queue: u64,
     pub lateness: Percentiles,
     pub sample_to_command: Percentiles,
     /// CPU time of the loop thread so far, where the loop has a thread of its own.
@@ -291,7 +288,7 @@ impl TimingSnapshot {
     /// One line for logs and the shutdown summary.
     pub fn summary(&self) -> String {
         format!(
-            "{} loop, period {} µs: {} cycles, {} missed ticks, {} overruns, {} unconfirmed; \
+            "{} loop, period {} µs: {} cycles, {} missed ticks, {} overruns, request queue ≤ {}; \
              lateness p50 {:.1} / p99 {:.1} / p99.9 {:.1} / max {:.1} µs; \
              sample → command p50 {:.1} / p99 {:.1} / p99.9 {:.1} / max {:.1} µs",
             self.loop_kind,
@@ -299,7 +296,7 @@ impl TimingSnapshot {
             self.cycles,
             self.missed_ticks,
             self.overruns,
-            self.unconfirmed,
+            self.max_request_queue,
             self.lateness.p50_us,
             self.lateness.p99_us,
             self.lateness.p999_us,
@@ -317,12 +314,11 @@ impl TimingSnapshot {
 pub struct CycleRecord {
     pub lateness: Duration,
     pub missed: u64,
-    /// Sample → command latency, when the motion actor confirmed the command.
+    /// Sample → command latency (none for a cycle without a sample).
     pub latency: Option<Duration>,
     pub overran: bool,
-    pub unconfirmed: bool,
-    /// Samples published but not yet handled by the motion actor as the cycle ended.
-    pub backlog: u64,
+    /// Requests waiting for the motion stage as the cycle ended.
+    pub queued: u64,
 }
 
 /// Counters and histograms of a loop.
@@ -331,8 +327,7 @@ pub struct LoopStats {
     cycles: u64,
     missed_ticks: u64,
     overruns: u64,
-    unconfirmed: u64,
-    max_backlog: u64,
+    max_queued: u64,
     lateness: DurationHistogram,
     latency: DurationHistogram,
 }
@@ -342,8 +337,7 @@ impl LoopStats {
         self.cycles += 1;
         self.missed_ticks += c.missed;
         self.overruns += u64::from(c.overran);
-        self.unconfirmed += u64::from(c.unconfirmed);
-        self.max_backlog = self.max_backlog.max(c.backlog);
+        self.max_queued = self.max_queued.max(c.queued);
         self.lateness.record(c.lateness);
         if let Some(latency) = c.latency {
             self.latency.record(latency);
@@ -354,8 +348,7 @@ impl LoopStats {
         self.cycles += other.cycles;
         self.missed_ticks += other.missed_ticks;
         self.overruns += other.overruns;
-        self.unconfirmed += other.unconfirmed;
-        self.max_backlog = self.max_backlog.max(other.max_backlog);
+        self.max_queued = self.max_queued.max(other.max_queued);
         self.lateness.add(&other.lateness);
         self.latency.add(&other.latency);
     }
@@ -371,8 +364,7 @@ impl LoopStats {
         self.cycles = 0;
         self.missed_ticks = 0;
         self.overruns = 0;
-        self.unconfirmed = 0;
-        self.max_backlog = 0;
+        self.max_queued = 0;
     }
 
     pub fn lateness(&self) -> &DurationHistogram {
@@ -390,8 +382,7 @@ impl LoopStats {
             cycles: self.cycles,
             missed_ticks: self.missed_ticks,
             overruns: self.overruns,
-            unconfirmed: self.unconfirmed,
-            max_sample_backlog: self.max_backlog,
+            max_request_queue: self.max_queued,
             lateness: self.lateness.percentiles(),
             sample_to_command: self.latency.percentiles(),
             loop_thread_cpu_s: None,
@@ -575,21 +566,20 @@ mod tests {
     }
 
     #[test]
-    fn a_cycle_overruns_when_it_ends_at_or_after_the_next_deadline_or_is_unconfirmed() {
+    fn a_cycle_overruns_when_it_ends_at_or_after_the_next_deadline() {
         let t0 = Instant::now();
         let mut c = Cadence::new(t0, P);
         let w = c.wake(t0 + ms(10));
-        assert!(!is_overrun(&w, t0 + ms(49), true));
-        assert!(is_overrun(&w, t0 + ms(50), true));
-        assert!(is_overrun(&w, t0 + ms(20), false));
+        assert!(!is_overrun(&w, t0 + ms(49)));
+        assert!(is_overrun(&w, t0 + ms(50)));
         // Late by less than a period, and done in time: no overrun.
         let w = c.wake(t0 + ms(80));
-        assert!(!is_overrun(&w, t0 + ms(99), true));
-        assert!(is_overrun(&w, t0 + ms(100), true));
+        assert!(!is_overrun(&w, t0 + ms(99)));
+        assert!(is_overrun(&w, t0 + ms(100)));
         // A wake later than a whole period has overrun before it starts work.
         let w = c.wake(t0 + ms(170));
         assert_eq!(w.missed, 1);
-        assert!(is_overrun(&w, t0 + ms(170), true));
+        assert!(is_overrun(&w, t0 + ms(170)));
     }
 
     #[test]
@@ -645,7 +635,7 @@ mod tests {
             lateness: Duration::from_micros(20),
             latency: Some(Duration::from_micros(8)),
             overran: true,
-            backlog: 1,
+            queued: 1,
             ..CycleRecord::default()
         };
         {
@@ -657,7 +647,7 @@ mod tests {
         let s = metrics.snapshot();
         assert_eq!(s.cycles, 2);
         assert_eq!(s.overruns, 1);
-        assert_eq!(s.max_sample_backlog, 1);
+        assert_eq!(s.max_request_queue, 1);
         assert_eq!(s.sample_to_command.count, 1);
         assert_eq!(s.loop_thread_cpu_s, None);
         // A second spill reuses the first one's memory and is merged the same way.

@@ -259,6 +259,7 @@ mod tests {
             seq,
             counts: WheelPair::new(l, r),
             taken_at: t0 + Duration::from_millis(ms),
+            since_previous: Duration::from_millis(50),
             missed_ticks: 0,
         };
         let v = wheel_speeds(&s(1, 100, 100, 0), &s(2, 110, 95, 50), 2.0);

@@ -25,6 +25,8 @@ pub struct Options {
     pub runs: usize,
     /// SCHED_FIFO priority for the dedicated thread (0: normal scheduling).
     pub priority: u8,
+    /// The dedicated thread's `[sampler] wake_ahead_us`.
+    pub wake_ahead_us: u64,
 }
 
 /// Whether a CPU hog runs on the other core.
@@ -91,6 +93,7 @@ fn config_for(options: Options, loop_kind: LoopKind) -> Result<BedsideConfig, St
     if loop_kind == LoopKind::DedicatedThread {
         config.sampler.cpu = Some(LOOP_CPU);
         config.sampler.priority = options.priority;
+        config.sampler.wake_ahead_us = options.wake_ahead_us;
     }
     // The safety bounds are counted in periods; at 1 ms the defaults (2 periods stale, 10
     // overruns) are a few milliseconds, and one host stall would stop the robot — or fail its
@@ -343,8 +346,15 @@ pub fn render(options: Options, summaries: &[Summary]) -> String {
             format!(" at SCHED_FIFO {}", options.priority)
         } else {
             String::new()
-        }
+        },
     );
+    if options.wake_ahead_us > 0 {
+        let _ = writeln!(
+            out,
+            "dedicated thread wakes {} µs ahead of each deadline ([sampler] wake_ahead_us)",
+            options.wake_ahead_us
+        );
+    }
     let _ = writeln!(out);
     let _ = writeln!(
         out,

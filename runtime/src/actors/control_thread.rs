@@ -1,5 +1,5 @@
 //! The dedicated control thread (`[sampler] loop = "dedicated-thread"`): the sampler cycle and the
-//! motion actor on a thread of their own, sleeping to absolute deadlines.
+//! motion stage on a thread of their own, sleeping to absolute deadlines.
 //!
 //! tokio's timer has millisecond granularity and its wake-ups share worker threads with
 //! everything else on the runtime, which is fine for the paper's 50 ms but not for a 1 kHz loop.
@@ -8,21 +8,20 @@
 //! with memory locked and pinned to a CPU (each falls back with a logged warning when the OS
 //! refuses, e.g. without CAP_SYS_NICE).
 //!
-//! The thread owns a current-thread tokio runtime on which the motion actor is spawned. Each
-//! cycle `block_on`s [`SamplerCycle::run`]: read the counters, publish the sample, and let the
-//! motion actor step the controller and write the command until it confirms (bounded by the next
-//! deadline) — so sample → controller step → command happens on this thread, with no other
-//! thread's scheduling in between. The channels to the rest of the robot (mission requests,
-//! the safety state, faults, samples to the odometer and the watchdog) are tokio channels, which
-//! work across runtimes and never block either side.
+//! The thread owns a current-thread tokio runtime (the backends' traits are async). Each cycle
+//! `block_on`s: first whatever the motion stage has been sent (the safety state first, then
+//! requests and manual setpoints), then [`SamplerCycle::run`] — read the counters, step the
+//! controller, write the command, publish the sample — so sample → controller step → command is
+//! one call chain on this thread, with no other task or thread in between. The channels to the
+//! rest of the robot (mission requests, the safety state, faults, samples to the odometer and
+//! the watchdog) are tokio channels, which work across runtimes and never block either side.
 //!
-//! The consequence, by design: between cycles the thread sleeps and its runtime is not polled,
-//! so the motion actor handles a request or a safety change at the next cycle — at most one
-//! period later. The safety requirement ("stop within one sample period of the fault being
-//! detectable") allows exactly that; at the end of each cycle the runtime also runs whatever
-//! became ready during it, so nothing waits more than one period.
+//! The consequence, by design: between cycles the thread sleeps, so the motion stage handles a
+//! request or a safety change at the next cycle — at most one period later. The safety
+//! requirement ("stop within one sample period of the fault being detectable") allows exactly
+//! that.
 
-use super::motion::MotionHandle;
+use super::motion::Motion;
 use super::sampler::{SamplerChecks, SamplerConfig, SamplerCycle, SamplerHandle};
 use super::{FaultReporter, Sample};
 use crate::hal::WheelCounters;
@@ -41,6 +40,8 @@ pub struct RealtimeOptions {
     pub priority: u8,
     pub lock_memory: bool,
     pub cpu: Option<usize>,
+    /// Wake this long before each deadline, then sleep the rest (`[sampler] wake_ahead_us`).
+    pub wake_ahead: Duration,
 }
 
 /// What became of each realtime option (logged at start, and shown by `bench timing`).
@@ -85,9 +86,6 @@ impl Drop for ControlThread {
 /// Everything the thread hands back once it runs.
 pub struct Spawned {
     pub sampler: SamplerHandle,
-    pub motion: MotionHandle,
-    /// The motion actor's task (on the thread's runtime; awaitable from any runtime).
-    pub motion_task: JoinHandle<()>,
     /// Resolves when the thread ends, however it ends (a task on the caller's runtime).
     pub thread_task: JoinHandle<()>,
     pub thread: ControlThread,
@@ -115,20 +113,16 @@ impl Drop for ExitSignal {
     }
 }
 
-/// Starts the control thread. `spawn_motion` is called on the thread's runtime (so the motion
-/// actor is polled there) and must return the motion actor's handle and task.
-pub async fn spawn_control_thread<M>(
+/// Starts the control thread, which owns `motion` from then on.
+pub async fn spawn_control_thread(
     counters: Box<dyn WheelCounters>,
     checks: SamplerChecks,
     config: SamplerConfig,
     options: RealtimeOptions,
     faults: FaultReporter,
     tx: watch::Sender<Option<Sample>>,
-    spawn_motion: M,
-) -> Result<Spawned, SpawnError>
-where
-    M: FnOnce() -> (MotionHandle, JoinHandle<()>) + Send + 'static,
-{
+    motion: Motion,
+) -> Result<Spawned, SpawnError> {
     let stop = Arc::new(AtomicBool::new(false));
     let (ready_tx, ready_rx) = oneshot::channel();
     let (exit_tx, exit_rx) = oneshot::channel();
@@ -148,10 +142,8 @@ where
                     return;
                 }
             };
-            let (motion, motion_task, mut cycle, metrics) = {
+            let (mut cycle, metrics) = {
                 let _in_runtime = runtime.enter();
-                let (motion, motion_task) = spawn_motion();
-                let handled = Some(motion.subscribe_status());
                 let rx = tx.subscribe();
                 let (cycle, metrics) = SamplerCycle::new(
                     counters,
@@ -160,36 +152,38 @@ where
                     LoopKind::DedicatedThread,
                     faults,
                     tx,
-                    handled,
+                    motion,
                 );
-                (motion, motion_task, cycle, SamplerHandle::new(rx, metrics))
+                (cycle, SamplerHandle::new(rx, metrics))
             };
-            if ready_tx
-                .send(Ok((metrics, motion, motion_task, report)))
-                .is_err()
-            {
+            if ready_tx.send(Ok((metrics, report))).is_err() {
                 return;
             }
             let clock = MonotonicClock::now();
             while !thread_stop.load(Ordering::Relaxed) {
-                clock.sleep_until(cycle.deadline());
+                let deadline = cycle.deadline();
+                if !options.wake_ahead.is_zero() {
+                    clock.sleep_until(deadline.checked_sub(options.wake_ahead).unwrap_or(deadline));
+                }
+                clock.sleep_until(deadline);
                 if thread_stop.load(Ordering::Relaxed) {
                     break;
                 }
                 let woke = Instant::now();
-                if runtime.block_on(cycle.run(woke)).is_break() {
+                let flow = runtime.block_on(async {
+                    cycle.serve_pending().await?;
+                    cycle.run(woke).await
+                });
+                if flow.is_break() {
                     break;
                 }
-                // Whatever became ready during the cycle (a request, a safety change) runs now
-                // rather than a period later.
-                runtime.block_on(tokio::task::yield_now());
                 if let Some(cpu) = thread_cpu_time() {
                     cycle.metrics().set_thread_cpu(cpu);
                 }
             }
         })
         .map_err(SpawnError::Thread)?;
-    let (sampler, motion, motion_task, report) = match ready_rx.await {
+    let (sampler, report) = match ready_rx.await {
         Ok(Ok(ready)) => ready,
         Ok(Err(e)) => return Err(e),
         Err(_) => return Err(SpawnError::Gone),
@@ -202,8 +196,6 @@ where
     });
     Ok(Spawned {
         sampler,
-        motion,
-        motion_task,
         thread_task,
         thread: ControlThread {
             stop,
@@ -225,6 +217,10 @@ fn apply_realtime(options: RealtimeOptions) -> RealtimeReport {
             report.lines.push(format!("{what}: not applied ({e})"));
         }
     };
+    // Not an option: a normal thread's sleeps may end up to 50 µs late by default (the kernel's
+    // timer slack, which lets it batch wake-ups), a twentieth of a 1 kHz period for nothing.
+    // SCHED_FIFO threads have no slack; this is for the others. Needs no privilege.
+    outcome("timer slack 1 ns".into(), minimal_timer_slack());
     if let Some(cpu) = options.cpu {
         outcome(format!("pinned to CPU {cpu}"), pin_to_cpu(0, cpu));
     }
@@ -255,6 +251,16 @@ pub fn pin_to_cpu(pid: libc::pid_t, cpu: usize) -> Result<(), std::io::Error> {
         libc::CPU_SET(cpu, &mut set);
         libc::sched_setaffinity(pid, std::mem::size_of::<libc::cpu_set_t>(), &set)
     };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
+fn minimal_timer_slack() -> Result<(), std::io::Error> {
+    // SAFETY: PR_SET_TIMERSLACK takes one integer argument, the calling thread's slack in ns.
+    let rc = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) };
     if rc == 0 {
         Ok(())
     } else {
@@ -408,9 +414,11 @@ mod tests {
             cpu: Some(1023),
             ..RealtimeOptions::default()
         });
-        assert_eq!(report.lines.len(), 1);
-        assert!(report.lines[0].contains("not applied"), "{report:?}");
-        assert!(apply_realtime(RealtimeOptions::default()).lines.is_empty());
+        let pin = report.lines.iter().find(|l| l.contains("CPU 1023"));
+        assert!(pin.is_some_and(|l| l.contains("not applied")), "{report:?}");
+        // With no options asked for, only the timer slack (always set) is reported.
+        let report = apply_realtime(RealtimeOptions::default());
+        assert_eq!(report.lines, vec!["timer slack 1 ns: applied".to_string()]);
     }
 
     #[test]

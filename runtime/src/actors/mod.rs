@@ -12,12 +12,14 @@
 //!                                       └─▶ watchdog ◀─ bumpers
 //!  sampler, motion ──mpsc<Fault>──▶ watchdog ──watch<Safety>──▶ motion (stops first), missions
 //!  missions ──mpsc<Execute{plan}>──▶ motion ──oneshot<outcome>──▶ missions
-//!  motion ──watch<MotionStatus{handled_seq}>──▶ sampler (sample → command latency, overruns)
 //! ```
 //!
-//! The sampler and the motion actor run either as tasks on the main runtime or, with
-//! `[sampler] loop = "dedicated-thread"`, on a thread of their own ([`control_thread`]); the
-//! channels are the same either way.
+//! The sampler and the motion stage are one control loop: the sampler calls the motion stage
+//! with each sample before publishing it (sample → step → command is one call chain, with no
+//! hand-over between tasks), and serves the motion stage's inbox between samples. The loop runs
+//! as a task on the main runtime or, with `[sampler] loop = "dedicated-thread"`, on a thread of
+//! its own ([`control_thread`]); the channels are the same either way. The watchdog does not
+//! wake for each sample: it checks the latest one when it would be stale.
 
 pub mod control_thread;
 pub mod modes;
@@ -30,6 +32,7 @@ pub mod watchdog;
 use crate::hal::{BumperState, HalError};
 use crate::wheels::{Wheel, WheelPair};
 use serde::Serialize;
+use std::time::Duration;
 use tokio::sync::watch;
 use tokio::time::Instant;
 
@@ -40,6 +43,9 @@ pub struct Sample {
     pub seq: u64,
     pub counts: WheelPair<i64>,
     pub taken_at: Instant,
+    /// Time since the sample before this one was taken (zero for the first): the watchdog's
+    /// measure of a sampler that delivers, but late every time.
+    pub since_previous: Duration,
     /// Sampler ticks missed so far (the loop could not keep its period).
     pub missed_ticks: u64,
 }

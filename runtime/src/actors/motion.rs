@@ -19,10 +19,11 @@ use crate::manual::ManualController;
 use crate::planner::{Plan, Segment};
 use crate::plausibility::StallMonitor;
 use crate::wheels::WheelPair;
+use futures_util::FutureExt;
 use serde::Serialize;
+use std::ops::ControlFlow;
 use std::time::Duration;
 use tokio::sync::{broadcast, mpsc, oneshot, watch};
-use tokio::task::JoinHandle;
 use tokio::time::Instant;
 
 /// Why a plan did not complete.
@@ -72,9 +73,6 @@ pub struct MotionStatus {
     pub state: MotionState,
     /// The last command written to the motors.
     pub command: WheelPair<DriveCommand>,
-    /// The `seq` of the last sample this actor has handled (its command, if any, written): the
-    /// sampler's measure of sample → command latency and of overruns.
-    pub handled_seq: u64,
 }
 
 /// Progress of a plan, for logs and displays.
@@ -156,10 +154,6 @@ impl MotionHandle {
         *self.status.borrow()
     }
 
-    pub fn subscribe_status(&self) -> watch::Receiver<MotionStatus> {
-        self.status.clone()
-    }
-
     pub fn subscribe_events(&self) -> broadcast::Receiver<MotionEvent> {
         self.events.subscribe()
     }
@@ -205,23 +199,49 @@ struct MotionActor {
     fault: Option<Fault>,
 }
 
-pub fn spawn_motion(
+/// What the rest of the robot sends the motion stage: plan requests, manual setpoints and the
+/// safety state. Served by the control loop between samples ([`Motion::serve_until`]).
+struct Inbox {
+    requests: mpsc::Receiver<Request>,
+    manual: watch::Receiver<ManualSetpoint>,
+    safety: watch::Receiver<Safety>,
+}
+
+impl Inbox {
+    /// Whether nothing has arrived (a closed channel counts as something: it ends the stage).
+    fn nothing_pending(&self) -> bool {
+        matches!(self.safety.has_changed(), Ok(false))
+            && matches!(self.manual.has_changed(), Ok(false))
+            && self.requests.is_empty()
+            && !self.requests.is_closed()
+    }
+}
+
+/// The motion stage: the plan being executed, the manual speed loop, the motors. It has no task
+/// of its own — the control loop owns it and calls [`Motion::on_sample`] right after each
+/// sample is read, so sample → controller step → command is one call chain with no hand-over
+/// between tasks (the latency issue 8 measures), and serves its inbox in between.
+pub struct Motion {
+    actor: MotionActor,
+    inbox: Inbox,
+}
+
+/// Makes the motion stage and the handle the rest of the robot drives it through.
+pub fn motion(
     params: ControllerParams,
     motors: Box<dyn WheelMotors>,
-    mut samples: watch::Receiver<Option<Sample>>,
-    mut safety: watch::Receiver<Safety>,
+    safety: watch::Receiver<Safety>,
     faults: FaultReporter,
     checks: MotionChecks,
-) -> (MotionHandle, JoinHandle<()>) {
-    let (request_tx, mut requests) = mpsc::channel(8);
-    let (manual_tx, mut manual) = watch::channel::<ManualSetpoint>(None);
+) -> (MotionHandle, Motion) {
+    let (request_tx, requests) = mpsc::channel(8);
+    let (manual_tx, manual) = watch::channel::<ManualSetpoint>(None);
     let (status_tx, status_rx) = watch::channel(MotionStatus {
         state: MotionState::Idle,
         command: WheelPair::splat(DriveCommand::STOP),
-        handled_seq: 0,
     });
     let (events, _) = broadcast::channel(64);
-    let mut actor = MotionActor {
+    let actor = MotionActor {
         params,
         motors,
         faults,
@@ -234,54 +254,6 @@ pub fn spawn_motion(
         latest: None,
         fault: safety.borrow().fault().cloned(),
     };
-    let task = tokio::spawn(async move {
-        loop {
-            tokio::select! {
-                biased;
-                changed = safety.changed() => {
-                    if changed.is_err() {
-                        actor.stop_motors("watchdog gone").await;
-                        actor.abort(MotionError::Stopped);
-                        break;
-                    }
-                    let state = safety.borrow_and_update().clone();
-                    actor.on_safety(state).await;
-                }
-                changed = manual.changed() => {
-                    if changed.is_err() {
-                        continue; // the handle owns the sender: it cannot go before the requests
-                    }
-                    let setpoint = *manual.borrow_and_update();
-                    actor.on_manual(setpoint).await;
-                }
-                request = requests.recv() => match request {
-                    Some(request) => {
-                        // A plan starts from the freshest sample there is, even one this loop
-                        // has not stepped yet (it will be stepped as the plan's first sample).
-                        let freshest = *samples.borrow();
-                        if freshest.is_some() {
-                            actor.latest = freshest;
-                        }
-                        actor.on_request(request).await
-                    }
-                    None => break,
-                },
-                changed = samples.changed() => {
-                    if changed.is_err() {
-                        actor.stop_motors("sampler gone").await;
-                        actor.abort(MotionError::Stopped);
-                        break;
-                    }
-                    let sample = *samples.borrow_and_update();
-                    if let Some(sample) = sample {
-                        actor.on_sample(sample).await;
-                        actor.status.send_modify(|s| s.handled_seq = sample.seq);
-                    }
-                }
-            }
-        }
-        actor.stop_motors("motion actor stopping").await;
-    });
     (
         MotionHandle {
             requests: request_tx,
@@ -289,8 +261,81 @@ pub fn spawn_motion(
             events,
             manual: std::sync::Arc::new(manual_tx),
         },
-        task,
+        Motion {
+            actor,
+            inbox: Inbox {
+                requests,
+                manual,
+                safety,
+            },
+        },
     )
+}
+
+impl Motion {
+    /// Serves the inbox — the safety state first, so a latched fault stops the motors before
+    /// anything else is looked at — until `until` completes, and returns its output. The loop
+    /// passes its timer (sleeping between samples), the counter read (a read that hangs must not
+    /// delay a stop), or a ready future (serve what is pending, without waiting). Breaks, with
+    /// the motors stopped, when the stage must end: every handle dropped, or the watchdog gone.
+    pub(crate) async fn serve_until<F: Future>(&mut self, until: F) -> ControlFlow<(), F::Output> {
+        let Self { actor, inbox } = self;
+        let mut until = std::pin::pin!(until);
+        loop {
+            // The usual case costs no waker registrations: nothing pending, and `until` (a read,
+            // or an expired timer) already done. Otherwise wait on everything, in priority order.
+            if inbox.nothing_pending()
+                && let Some(output) = (&mut until).now_or_never()
+            {
+                return ControlFlow::Continue(output);
+            }
+            tokio::select! {
+                biased;
+                changed = inbox.safety.changed() => {
+                    if changed.is_err() {
+                        actor.stop_motors("watchdog gone").await;
+                        actor.abort(MotionError::Stopped);
+                        return ControlFlow::Break(());
+                    }
+                    let state = inbox.safety.borrow_and_update().clone();
+                    actor.on_safety(state).await;
+                }
+                changed = inbox.manual.changed() => {
+                    if changed.is_ok() {
+                        let setpoint = *inbox.manual.borrow_and_update();
+                        actor.on_manual(setpoint).await;
+                    }
+                    // Err: the handles own the sender, so the requests close at the same time
+                    // and end the stage below.
+                }
+                request = inbox.requests.recv() => match request {
+                    Some(request) => actor.on_request(request).await,
+                    None => {
+                        actor.stop_motors("motion stage stopping").await;
+                        return ControlFlow::Break(());
+                    }
+                },
+                output = &mut until => return ControlFlow::Continue(output),
+            }
+        }
+    }
+
+    /// Steps the controller with a new sample and writes the command (one call: the sample →
+    /// command path).
+    pub(crate) async fn on_sample(&mut self, sample: Sample) {
+        self.actor.on_sample(sample).await;
+    }
+
+    /// Requests waiting to be served: the depth of the motion stage's queue.
+    pub(crate) fn queued_requests(&self) -> usize {
+        self.inbox.requests.len()
+    }
+
+    /// Stops the motors as the loop ends for another reason (nobody reads the samples).
+    pub(crate) async fn stop(&mut self, reason: &str) {
+        self.actor.stop_motors(reason).await;
+        self.actor.abort(MotionError::Stopped);
+    }
 }
 
 impl MotionActor {
@@ -362,7 +407,7 @@ impl MotionActor {
             of,
             segment,
         });
-        self.status.send_modify(|s| {
+        self.publish(|s| {
             s.state = MotionState::Running {
                 segment: active.index,
                 of,
@@ -398,7 +443,7 @@ impl MotionActor {
                 } else {
                     tracing::info!("manual driving");
                     self.manual = Some(ManualController::new(self.params));
-                    self.status.send_modify(|s| s.state = MotionState::Manual);
+                    self.publish(|s| s.state = MotionState::Manual);
                 }
             }
         }
@@ -406,7 +451,7 @@ impl MotionActor {
 
     fn end_manual(&mut self) {
         if self.manual.take().is_some() {
-            self.status.send_modify(|s| s.state = MotionState::Idle);
+            self.publish(|s| s.state = MotionState::Idle);
         }
     }
 
@@ -510,7 +555,7 @@ impl MotionActor {
         match self.motors.command(command).await {
             Ok(()) => {
                 self.drives_answer();
-                self.status.send_modify(|s| s.command = command);
+                self.publish(|s| s.command = command);
                 Ok(())
             }
             Err(error) => {
@@ -567,8 +612,18 @@ impl MotionActor {
         self.set_idle();
     }
 
+    /// Updates the status. Its readers only ever borrow the latest value (the handle offers no
+    /// subscription), so nobody is woken: the command changes every sample, and waking would
+    /// cost the control loop for nothing.
+    fn publish(&self, update: impl FnOnce(&mut MotionStatus)) {
+        self.status.send_if_modified(|status| {
+            update(status);
+            false
+        });
+    }
+
     fn set_idle(&mut self) {
         self.active = None;
-        self.status.send_modify(|s| s.state = MotionState::Idle);
+        self.publish(|s| s.state = MotionState::Idle);
     }
 }

@@ -1,14 +1,17 @@
-//! The encoder sampler: reads both counters every period and publishes the latest sample.
+//! The encoder sampler: reads both counters every period, hands the sample to the motion stage
+//! and publishes it.
 //!
 //! The counts are cumulative, so a consumer that skips a sample loses nothing but time
 //! resolution; that is why the latest value is enough and samples go through `watch`.
 //!
-//! One [`SamplerCycle`] — wake, read, publish, wait (bounded) for the motion actor to confirm the
-//! command, record the timing — serves both loop implementations: [`spawn_sampler`] runs it as a
-//! tokio task sleeping on the runtime's timer, [`super::control_thread`] on a thread of its own
-//! sleeping to absolute deadlines. Only the sleeping differs.
+//! One [`SamplerCycle`] — wake, read, check, step the controller and write the command
+//! ([`Motion::on_sample`], a direct call: no hand-over to another task between a sample and its
+//! command), publish, record the timing — serves both loop implementations: [`spawn_sampler`]
+//! runs it as a tokio task sleeping on the runtime's timer, [`super::control_thread`] on a thread
+//! of its own sleeping to absolute deadlines. Between cycles the loop serves the motion stage's
+//! inbox (requests, manual setpoints, the safety state). Only the sleeping differs.
 
-use super::motion::MotionStatus;
+use super::motion::Motion;
 use super::{Condition, Fault, FaultReporter, Sample};
 use crate::hal::{CounterReading, WheelCounters};
 use crate::plausibility::JumpLimit;
@@ -84,12 +87,10 @@ pub(crate) struct SamplerCycle {
     accepted: Option<CounterReading>,
     faults: FaultReporter,
     tx: watch::Sender<Option<Sample>>,
-    /// The motion actor's status, for its `handled_seq`; `None` once the actor has gone.
-    handled: Option<watch::Receiver<MotionStatus>>,
+    /// The stage each sample is handed to: the controller and the motors.
+    motion: Motion,
     cadence: Cadence,
-    /// One timer for the whole cycle: it bounds the wait for the motion actor at the next
-    /// deadline, and the tokio loop then sleeps on it to that same deadline (one timer
-    /// registration per cycle rather than two).
+    /// The tokio loop's timer, moved to each deadline (one registration per cycle).
     timer: Pin<Box<Sleep>>,
     overruns: OverrunGuard,
     metrics: MetricsWriter,
@@ -98,8 +99,7 @@ pub(crate) struct SamplerCycle {
 }
 
 impl SamplerCycle {
-    /// A cycle whose first deadline is now. `handled` is the motion actor's status: without it
-    /// (no motion actor) a sample counts as handled once published.
+    /// A cycle whose first deadline is now, handing its samples to `motion`.
     pub(crate) fn new(
         counters: Box<dyn WheelCounters>,
         checks: SamplerChecks,
@@ -107,7 +107,7 @@ impl SamplerCycle {
         loop_kind: LoopKind,
         faults: FaultReporter,
         tx: watch::Sender<Option<Sample>>,
-        handled: Option<watch::Receiver<MotionStatus>>,
+        motion: Motion,
     ) -> (Self, LoopMetrics) {
         let (metrics, reader) = loop_metrics(loop_kind, config.period);
         let start = Instant::now();
@@ -117,7 +117,7 @@ impl SamplerCycle {
             accepted: None,
             faults,
             tx,
-            handled,
+            motion,
             cadence: Cadence::new(start, config.period),
             timer: Box::pin(tokio::time::sleep_until(start)),
             overruns: OverrunGuard::new(config.overrun_limit),
@@ -133,13 +133,20 @@ impl SamplerCycle {
         self.cadence.deadline()
     }
 
-    /// Sleeps on the tokio timer until the next cycle is due.
-    pub(crate) async fn sleep_until_due(&mut self) {
+    /// Serves the motion stage's inbox until the next cycle is due on the tokio timer. Breaks
+    /// when the motion stage has ended.
+    pub(crate) async fn serve_until_due(&mut self) -> ControlFlow<()> {
         let deadline = self.cadence.deadline();
         if self.timer.deadline() != deadline {
             self.timer.as_mut().reset(deadline);
         }
-        self.timer.as_mut().await;
+        self.motion.serve_until(self.timer.as_mut()).await
+    }
+
+    /// Serves whatever the motion stage has been sent, without waiting (the dedicated thread,
+    /// between its sleeps). Breaks when the motion stage has ended.
+    pub(crate) async fn serve_pending(&mut self) -> ControlFlow<()> {
+        self.motion.serve_until(std::future::ready(())).await
     }
 
     pub(crate) fn metrics(&self) -> &MetricsWriter {
@@ -157,37 +164,43 @@ impl SamplerCycle {
             ..CycleRecord::default()
         };
         let period = self.cadence.period();
-        let reading = self
-            .counters
-            .read()
-            .await
-            .map_err(Fault::Backend)
-            .and_then(|reading| {
-                plausible(&self.checks.jump, self.accepted.as_ref(), &reading, period)
-                    .map(|()| reading)
-            });
+        // The motion stage goes on serving its inbox while the read is outstanding: a read that
+        // hangs (a stuck bus) must not delay a stop.
+        let read = self.counters.read();
+        let ControlFlow::Continue(reading) = self.motion.serve_until(read).await else {
+            return ControlFlow::Break(());
+        };
+        let reading = reading.map_err(Fault::Backend).and_then(|reading| {
+            plausible(&self.checks.jump, self.accepted.as_ref(), &reading, period).map(|()| reading)
+        });
         match reading {
             Ok(reading) => {
                 self.checks
                     .condition
                     .send_if_modified(|c| c.take().is_some());
-                self.accepted = Some(reading);
                 self.seq += 1;
                 let sample = Sample {
                     seq: self.seq,
                     counts: reading.counts,
                     taken_at: reading.taken_at,
+                    since_previous: self.accepted.map_or(Duration::ZERO, |last| {
+                        reading.taken_at.saturating_duration_since(last.taken_at)
+                    }),
                     missed_ticks: self.missed,
                 };
-                if self.tx.send(Some(sample)).is_err() {
-                    return ControlFlow::Break(()); // nobody listens any more
-                }
-                let confirmed = self
-                    .await_handled(sample, wake.next_deadline, &mut record)
-                    .await;
-                record.unconfirmed = !confirmed;
-                record.overran = is_overrun(&wake, Instant::now(), confirmed);
+                self.accepted = Some(reading);
+                // Stepped before it is published: the command goes out first, odometry and the
+                // watchdog see the sample after.
+                self.motion.on_sample(sample).await;
+                let done = Instant::now();
+                record.latency = Some(done.saturating_duration_since(sample.taken_at));
+                record.queued = self.motion.queued_requests() as u64;
+                record.overran = is_overrun(&wake, done);
                 self.judge(record.overran);
+                if self.tx.send(Some(sample)).is_err() {
+                    self.motion.stop("nobody reads the samples").await;
+                    return ControlFlow::Break(());
+                }
             }
             Err(fault) => {
                 // Report the first fault of a run (the watchdog has latched it); a bad reading is
@@ -204,44 +217,6 @@ impl SamplerCycle {
         ControlFlow::Continue(())
     }
 
-    /// Waits until the motion actor has handled `sample`, at most until `by` (the next deadline).
-    /// Returns whether it did.
-    async fn await_handled(
-        &mut self,
-        sample: Sample,
-        by: Instant,
-        record: &mut CycleRecord,
-    ) -> bool {
-        let Some(handled) = self.handled.as_mut() else {
-            return true;
-        };
-        let seq = sample.seq;
-        // The borrow `wait_for` returns is dropped inside: only whether it succeeded matters.
-        let handled_by_motion =
-            async { handled.wait_for(|s| s.handled_seq >= seq).await.map(|_| ()) };
-        self.timer.as_mut().reset(by);
-        let timer = self.timer.as_mut();
-        let confirmed = tokio::select! {
-            biased;
-            handled = handled_by_motion => match handled {
-                Ok(()) => {
-                    record.latency = Some(Instant::now().saturating_duration_since(sample.taken_at));
-                    true
-                }
-                Err(_) => {
-                    // The motion actor has gone (the supervisor notices and shuts down).
-                    self.handled = None;
-                    false
-                }
-            },
-            () = timer => false,
-        };
-        if let Some(handled) = &self.handled {
-            record.backlog = seq.saturating_sub(handled.borrow().handled_seq);
-        }
-        confirmed
-    }
-
     fn judge(&mut self, overran: bool) {
         if let OverrunVerdict::LimitReached { consecutive } = self.overruns.record(overran) {
             self.faults.report(Fault::Overrun {
@@ -252,7 +227,8 @@ impl SamplerCycle {
     }
 }
 
-/// Starts the sampler as a tokio task (`[sampler] loop = "tokio"`), publishing on `tx`.
+/// Starts the control loop as a tokio task (`[sampler] loop = "tokio"`): samples handed to
+/// `motion`, then published on `tx`.
 ///
 /// A late tick is taken late and the missed ones are counted, never bunched up (the task
 /// sleeps to the cadence's next deadline, which always lies ahead).
@@ -262,7 +238,7 @@ pub fn spawn_sampler(
     config: SamplerConfig,
     faults: FaultReporter,
     tx: watch::Sender<Option<Sample>>,
-    handled: Option<watch::Receiver<MotionStatus>>,
+    motion: Motion,
 ) -> (SamplerHandle, JoinHandle<()>) {
     let rx = tx.subscribe();
     let (mut cycle, metrics) = SamplerCycle::new(
@@ -272,15 +248,12 @@ pub fn spawn_sampler(
         LoopKind::Tokio,
         faults,
         tx,
-        handled,
+        motion,
     );
     let task = tokio::spawn(async move {
-        loop {
-            cycle.sleep_until_due().await;
-            if cycle.run(Instant::now()).await.is_break() {
-                break;
-            }
-        }
+        while cycle.serve_until_due().await.is_continue()
+            && cycle.run(Instant::now()).await.is_continue()
+        {}
     });
     (SamplerHandle::new(rx, metrics), task)
 }

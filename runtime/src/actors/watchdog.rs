@@ -10,6 +10,7 @@
 
 use super::{Condition, Fault, FaultReporter, Safety, Sample};
 use crate::hal::{BumperState, Bumpers};
+use futures_util::StreamExt;
 use std::time::Duration;
 use tokio::sync::{mpsc, oneshot, watch};
 use tokio::task::JoinHandle;
@@ -79,19 +80,34 @@ pub struct WatchdogConfig {
     pub stale_after: Duration,
 }
 
-/// `conditions`: the causes other actors observe (the sampler's counters, the motion actor's
-/// drives), consulted before a reset.
-/// How stale the samples are: the time since the last one, or the gap before it if longer.
-fn sample_age(last_sample_at: Instant, last_gap: Duration) -> Duration {
-    Instant::now()
-        .saturating_duration_since(last_sample_at)
-        .max(last_gap)
+/// How stale the samples are at `now`: the time since the latest one, or the gap before it if
+/// longer (a sampler that delivers, but late every time, is stale even just after a sample).
+/// `since` stands for the latest sample before there is one (the watchdog's start).
+fn sample_age(latest: Option<Sample>, since: Instant, now: Instant) -> Duration {
+    match latest {
+        Some(sample) => now
+            .saturating_duration_since(sample.taken_at.max(since))
+            .max(sample.since_previous),
+        None => now.saturating_duration_since(since),
+    }
 }
 
+/// When the latest sample goes stale: `stale_after` past it (or past `since`, before any).
+fn stale_at(latest: Option<Sample>, since: Instant, stale_after: Duration) -> Instant {
+    latest.map_or(since, |s| s.taken_at.max(since)) + stale_after
+}
+
+/// `conditions`: the causes other actors observe (the sampler's counters, the motion actor's
+/// drives), consulted before a reset.
+///
+/// Staleness is checked on a timer, not on every sample: the timer is set to when the latest
+/// sample known would be stale; when it fires, a newer sample moves it on, and none means the
+/// samples are stale. Any gap longer than `stale_after` is caught `stale_after` after it
+/// began — as early as waking for every sample would — at a fraction of the wake-ups.
 pub fn spawn_watchdog(
     config: WatchdogConfig,
     mut bumpers: Box<dyn Bumpers>,
-    mut samples: watch::Receiver<Option<Sample>>,
+    samples: watch::Receiver<Option<Sample>>,
     conditions: Vec<watch::Receiver<Condition>>,
 ) -> (WatchdogHandle, JoinHandle<()>) {
     let (safety_tx, safety_rx) = watch::channel(Safety::Clear);
@@ -125,20 +141,21 @@ pub fn spawn_watchdog(
                 switches: bumper_state,
             });
         }
-        let mut last_sample_at = Instant::now();
-        // The gap before the latest sample: a sampler that delivers, but late every time, is
-        // still stale even just after a sample arrived.
-        let mut last_gap = Duration::ZERO;
-        // Re-armed after each stale report so a dead sampler does not spin this loop.
-        // One timer, moved on each sample rather than made anew every loop: the watchdog wakes
-        // once per sample and this is on that path.
-        let stale_check = tokio::time::sleep_until(last_sample_at + config.stale_after);
+        let started = Instant::now();
+        let latest = || *samples.borrow();
+        let stale_check = tokio::time::sleep_until(stale_at(latest(), started, config.stale_after));
         tokio::pin!(stale_check);
+        // The bumpers' change future lives across loop turns (a fault or a request must not
+        // restart the device's wait, which for the simulator recomputes its contact bound).
+        let mut changes = std::pin::pin!(futures_util::stream::unfold(bumpers, |mut b| async {
+            let change = b.next_change().await;
+            Some((change, b))
+        }));
         let mut bumpers_failed = false;
         loop {
             tokio::select! {
                 biased;
-                change = bumpers.next_change(), if !bumpers_failed => match change {
+                Some(change) = changes.next(), if !bumpers_failed => match change {
                     Ok(state) => {
                         bumper_state = state;
                         if state.any_closed() {
@@ -156,18 +173,20 @@ pub fn spawn_watchdog(
                     Some(fault) => latch(fault),
                     None => break,
                 },
-                changed = samples.changed() => {
-                    if changed.is_err() { break; }
-                    if let Some(sample) = *samples.borrow_and_update() {
-                        last_gap = sample.taken_at.saturating_duration_since(last_sample_at);
-                        last_sample_at = sample.taken_at.max(last_sample_at);
-                        stale_check.as_mut().reset(last_sample_at + config.stale_after);
-                    }
-                }
                 () = &mut stale_check => {
-                    let age = Instant::now().saturating_duration_since(last_sample_at);
-                    latch(Fault::StaleSamples { age_ms: age.as_millis() as u64 });
-                    stale_check.as_mut().reset(Instant::now() + config.stale_after);
+                    if samples.has_changed().is_err() {
+                        break; // the control loop has ended, and with it the motion stage
+                    }
+                    let now = Instant::now();
+                    let due = stale_at(latest(), started, config.stale_after);
+                    if now >= due {
+                        let age = sample_age(latest(), started, now);
+                        latch(Fault::StaleSamples { age_ms: age.as_millis() as u64 });
+                        // Re-armed a bound later, so a dead sampler does not spin this loop.
+                        stale_check.as_mut().reset(now + config.stale_after);
+                    } else {
+                        stale_check.as_mut().reset(due);
+                    }
                 }
                 request = request_rx.recv() => match request {
                     Some(Request::Reset(reply)) => {
@@ -180,8 +199,8 @@ pub fn spawn_watchdog(
                                 crate::hal::ErrorKind::NotConnected,
                                 "the bumper backend failed and is no longer read",
                             )))
-                        } else if sample_age(last_sample_at, last_gap) > config.stale_after {
-                            let age = sample_age(last_sample_at, last_gap);
+                        } else if sample_age(latest(), started, Instant::now()) >= config.stale_after {
+                            let age = sample_age(latest(), started, Instant::now());
                             Some(Fault::StaleSamples { age_ms: age.as_millis() as u64 })
                         } else {
                             conditions.iter().find_map(|c| c.borrow().clone())
@@ -209,4 +228,132 @@ pub fn spawn_watchdog(
         },
         task,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hal::HalResult;
+    use crate::wheels::WheelPair;
+
+    /// Bumpers that never close.
+    struct Quiet;
+
+    #[async_trait::async_trait]
+    impl Bumpers for Quiet {
+        async fn state(&mut self) -> HalResult<BumperState> {
+            Ok(BumperState::default())
+        }
+        async fn next_change(&mut self) -> HalResult<BumperState> {
+            std::future::pending().await
+        }
+    }
+
+    const STALE: Duration = Duration::from_millis(100);
+    const PERIOD: Duration = Duration::from_millis(50);
+
+    fn start() -> (
+        WatchdogHandle,
+        watch::Sender<Option<Sample>>,
+        JoinHandle<()>,
+    ) {
+        let (tx, rx) = watch::channel(None);
+        let config = WatchdogConfig { stale_after: STALE };
+        let (handle, task) = spawn_watchdog(config, Box::new(Quiet), rx, Vec::new());
+        (handle, tx, task)
+    }
+
+    fn publish(tx: &watch::Sender<Option<Sample>>, seq: u64, since_previous: Duration) {
+        tx.send_replace(Some(Sample {
+            seq,
+            counts: WheelPair::splat(0),
+            taken_at: Instant::now(),
+            since_previous,
+            missed_ticks: 0,
+        }));
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn samples_every_period_never_go_stale() {
+        let (watchdog, tx, _task) = start();
+        for seq in 1..=100 {
+            publish(&tx, seq, PERIOD);
+            tokio::time::sleep(PERIOD).await;
+        }
+        assert_eq!(watchdog.safety(), Safety::Clear);
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn a_gap_is_latched_the_stale_bound_after_the_last_sample() {
+        let (watchdog, tx, _task) = start();
+        for seq in 1..=5 {
+            publish(&tx, seq, PERIOD);
+            tokio::time::sleep(PERIOD).await;
+        }
+        // The last sample was taken one period ago; nothing more comes.
+        let last = Instant::now() - PERIOD;
+        let mut safety = watchdog.subscribe();
+        safety
+            .wait_for(|s| s.fault().is_some())
+            .await
+            .expect("watchdog running");
+        let Safety::Faulted { fault, since } = watchdog.safety() else {
+            unreachable!()
+        };
+        assert!(matches!(fault, Fault::StaleSamples { .. }), "{fault:?}");
+        assert_eq!(since, last + STALE);
+        // Refused while no sample comes; accepted once they do again.
+        assert!(matches!(
+            watchdog.reset().await,
+            Err(ResetRefused::CauseStillPresent(Fault::StaleSamples { .. }))
+        ));
+        publish(&tx, 6, Duration::from_millis(300));
+        tokio::time::sleep(PERIOD).await;
+        // The gap before that sample was longer than the bound: still stale.
+        assert!(watchdog.reset().await.is_err());
+        publish(&tx, 7, PERIOD);
+        assert_eq!(watchdog.reset().await, Ok(()));
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn no_sample_at_all_is_stale_from_the_start() {
+        let (watchdog, _tx, _task) = start();
+        let started = Instant::now();
+        let mut safety = watchdog.subscribe();
+        safety
+            .wait_for(|s| s.fault().is_some())
+            .await
+            .expect("watchdog running");
+        let Safety::Faulted { since, .. } = watchdog.safety() else {
+            unreachable!()
+        };
+        assert_eq!(since, started + STALE);
+    }
+
+    #[test]
+    fn age_is_the_longer_of_the_time_since_and_the_gap_before() {
+        let t0 = Instant::now();
+        let sample = |at, gap| Sample {
+            seq: 1,
+            counts: WheelPair::splat(0),
+            taken_at: at,
+            since_previous: gap,
+            missed_ticks: 0,
+        };
+        let ms = Duration::from_millis;
+        assert_eq!(sample_age(None, t0, t0 + ms(30)), ms(30));
+        assert_eq!(
+            sample_age(Some(sample(t0, ms(10))), t0, t0 + ms(30)),
+            ms(30)
+        );
+        assert_eq!(
+            sample_age(Some(sample(t0, ms(80))), t0, t0 + ms(30)),
+            ms(80)
+        );
+        assert_eq!(stale_at(None, t0, STALE), t0 + STALE);
+        assert_eq!(
+            stale_at(Some(sample(t0 + ms(20), ms(0))), t0, STALE),
+            t0 + ms(20) + STALE
+        );
+    }
 }
