@@ -187,12 +187,14 @@ impl MissionStore {
             .map_err(failed(format!("cannot read {key}")))
     }
 
+    // Writes go through `prepare_cached`: a mission's every step is a write, and parsing the
+    // same SQL each time was most of a write's cost.
     fn set_meta(conn: &Connection, key: &str, value: i64) -> rusqlite::Result<usize> {
-        conn.execute(
+        conn.prepare_cached(
             "INSERT INTO meta (key, value) VALUES (?1, ?2)
              ON CONFLICT(key) DO UPDATE SET value = excluded.value",
-            params![key, value],
-        )
+        )?
+        .execute(params![key, value])
     }
 
     /// Runs `write` in one transaction: all of it reaches the disk, or none of it.
@@ -213,11 +215,9 @@ impl MissionStore {
     pub fn insert(&mut self, record: &MissionRecord) -> Result<(), StoreError> {
         let json = serde_json::to_string(record).map_err(failed("cannot encode the mission"))?;
         self.in_transaction(&format!("mission {}", record.id), |tx| {
-            tx.execute(
-                "INSERT INTO missions (id, record) VALUES (?1, ?2)",
-                params![record.id.0 as i64, json],
-            )
-            .map_err(failed(format!("cannot store mission {}", record.id)))?;
+            tx.prepare_cached("INSERT INTO missions (id, record) VALUES (?1, ?2)")
+                .and_then(|mut insert| insert.execute(params![record.id.0 as i64, json]))
+                .map_err(failed(format!("cannot store mission {}", record.id)))?;
             Self::set_meta(tx, "next_id", record.id.0 as i64 + 1)
                 .map_err(failed("cannot advance the mission id"))?;
             Ok(())
@@ -228,11 +228,11 @@ impl MissionStore {
     pub fn update(&mut self, record: &MissionRecord) -> Result<(), StoreError> {
         let json = serde_json::to_string(record).map_err(failed("cannot encode the mission"))?;
         self.in_transaction(&format!("mission {}", record.id), |tx| {
-            tx.execute(
+            tx.prepare_cached(
                 "INSERT INTO missions (id, record) VALUES (?1, ?2)
                  ON CONFLICT(id) DO UPDATE SET record = excluded.record",
-                params![record.id.0 as i64, json],
             )
+            .and_then(|mut upsert| upsert.execute(params![record.id.0 as i64, json]))
             .map_err(failed(format!("cannot update mission {}", record.id)))?;
             if record.started_ms.is_some() {
                 Self::set_meta(tx, "has_moved", 1).map_err(failed("cannot record the start"))?;
