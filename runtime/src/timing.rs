@@ -288,7 +288,7 @@ impl TimingSnapshot {
     /// One line for logs and the shutdown summary.
     pub fn summary(&self) -> String {
         format!(
-            "{} loop, period {} µs: {} cycles, {} missed ticks, {} overruns, request queue ≤ {}; \
+            "{} loop, period {} µs: {} cycles, {} missed ticks, {} overruns, max request queue {}; \
              lateness p50 {:.1} / p99 {:.1} / p99.9 {:.1} / max {:.1} µs; \
              sample → command p50 {:.1} / p99 {:.1} / p99.9 {:.1} / max {:.1} µs",
             self.loop_kind,
