@@ -1,8 +1,10 @@
 //! The motion actor: executes plans segment by segment through the [`SegmentController`], and is
 //! the single writer to the motors.
 //!
-//! It steps the controller as soon as a sample arrives (sample → command is one function call),
-//! and watches the safety state with priority: a latched fault stops the motors before anything
+//! An actor with an inbox and a handle like the others, but without a task of its own: the
+//! control loop ([`super::sampler`]) owns it, calls [`Motion::on_sample`] with each sample (sample
+//! → command is one call chain), and serves its inbox between samples. It serves the safety
+//! state with priority: a latched fault stops the motors before anything
 //! else is looked at, and fails the active plan. When the requester of a plan goes away (its
 //! future was dropped, e.g. a cancelled mission), the plan is aborted and the robot stops.
 //!
