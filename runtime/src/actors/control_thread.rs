@@ -10,7 +10,7 @@
 //!
 //! The thread owns a current-thread tokio runtime (the backends' traits are async). Each cycle
 //! `block_on`s: first whatever the motion stage has been sent (the safety state first, then
-//! requests and manual setpoints), then [`SamplerCycle::run`] — read the counters, step the
+//! requests and manual setpoints), then `SamplerCycle::run` — read the counters, step the
 //! controller, write the command, publish the sample — so sample → controller step → command is
 //! one call chain on this thread, with no other task or thread in between. The channels to the
 //! rest of the robot (mission requests, the safety state, faults, samples to the odometer and

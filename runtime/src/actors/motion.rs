@@ -2,7 +2,7 @@
 //! the single writer to the motors.
 //!
 //! An actor with an inbox and a handle like the others, but without a task of its own: the
-//! control loop ([`super::sampler`]) owns it, calls [`Motion::on_sample`] with each sample (sample
+//! control loop ([`super::sampler`]) owns it, calls `Motion::on_sample` with each sample (sample
 //! → command is one call chain), and serves its inbox between samples. It serves the safety
 //! state with priority: a latched fault stops the motors before anything
 //! else is looked at, and fails the active plan. When the requester of a plan goes away (its
@@ -220,7 +220,7 @@ impl Inbox {
 }
 
 /// The motion stage: the plan being executed, the manual speed loop, the motors. It has no task
-/// of its own — the control loop owns it and calls [`Motion::on_sample`] right after each
+/// of its own — the control loop owns it and calls `Motion::on_sample` right after each
 /// sample is read, so sample → controller step → command is one call chain with no hand-over
 /// between tasks (the latency issue 8 measures), and serves its inbox in between.
 pub struct Motion {

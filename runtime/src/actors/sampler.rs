@@ -4,8 +4,8 @@
 //! The counts are cumulative, so a consumer that skips a sample loses nothing but time
 //! resolution; that is why the latest value is enough and samples go through `watch`.
 //!
-//! One [`SamplerCycle`] — wake, read, check, step the controller and write the command
-//! ([`Motion::on_sample`], a direct call: no hand-over to another task between a sample and its
+//! One `SamplerCycle` — wake, read, check, step the controller and write the command
+//! (`Motion::on_sample`, a direct call: no hand-over to another task between a sample and its
 //! command), publish, record the timing — serves both loop implementations: [`spawn_sampler`]
 //! runs it as a tokio task sleeping on the runtime's timer, [`super::control_thread`] on a thread
 //! of its own sleeping to absolute deadlines. Between cycles the loop serves the motion stage's
