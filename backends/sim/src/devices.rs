@@ -37,6 +37,12 @@ struct Shared {
 }
 
 impl Shared {
+    /// Advances the world to the tokio instant `now`.
+    fn advance_to(&mut self, now: Instant) {
+        let elapsed = now.saturating_duration_since(self.epoch);
+        self.world.advance_to(elapsed);
+    }
+
     /// The bumpers as the runtime sees them: the world's switches and any injected press.
     fn bumpers(&self) -> BumperState {
         BumperState {
@@ -73,8 +79,7 @@ impl Link {
     /// Like [`Link::at`], with the faults and range finders too.
     fn shared_at<R>(&self, now: Instant, f: impl FnOnce(&mut Shared) -> R) -> R {
         let mut shared = self.shared.lock().unwrap_or_else(PoisonError::into_inner);
-        let elapsed = now.saturating_duration_since(shared.epoch);
-        shared.world.advance_to(elapsed);
+        shared.advance_to(now);
         f(&mut shared)
     }
 
@@ -159,29 +164,35 @@ pub struct SimCounters {
 
 #[async_trait]
 impl WheelCounters for SimCounters {
+    /// The counts at the latch instant `taken_at`. Catching the world up to the present — the
+    /// physics of the whole period, the simulator's own work, which real counters do not have —
+    /// happens before the latch, so that it is not counted as read latency (sample → command):
+    /// only the few microseconds between the two instants are simulated after it.
     async fn read(&mut self) -> HalResult<CounterReading> {
-        let read = |s: &mut Shared| {
+        let latch = |s: &mut Shared| {
+            let taken_at = Instant::now();
+            s.advance_to(taken_at);
             let (truth, t) = (s.world.counts(), s.world.time());
-            s.faults.read_counters(truth, t)
+            (s.faults.read_counters(truth, t), taken_at)
         };
-        // One lock and one advance of the world per read, unless a delay is injected.
-        let now = Instant::now();
-        let (delay, counts) =
-            self.link
-                .shared_at(now, |s| match s.faults.counter_delay(s.world.time()) {
-                    delay if delay.is_zero() => (delay, Some(read(s))),
-                    delay => (delay, None),
-                });
-        if let Some(counts) = counts {
-            return Ok(CounterReading {
-                counts: counts?,
-                taken_at: now,
-            });
-        }
-        tokio::time::sleep(delay).await;
-        let taken_at = Instant::now();
-        let counts = self.link.shared_at(taken_at, read)?;
-        Ok(CounterReading { counts, taken_at })
+        // One lock per read, unless a delay is injected.
+        let (delay, latched) = self.link.shared_at(Instant::now(), |s| {
+            match s.faults.counter_delay(s.world.time()) {
+                delay if delay.is_zero() => (delay, Some(latch(s))),
+                delay => (delay, None),
+            }
+        });
+        let (counts, taken_at) = match latched {
+            Some(latched) => latched,
+            None => {
+                tokio::time::sleep(delay).await;
+                self.link.shared_at(Instant::now(), latch)
+            }
+        };
+        Ok(CounterReading {
+            counts: counts?,
+            taken_at,
+        })
     }
 }
 
