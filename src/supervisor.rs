@@ -15,7 +15,7 @@ use bedside_runtime::actors::relocaliser::{
     RelocaliserConfig, RelocaliserHandle, spawn_relocaliser,
 };
 use bedside_runtime::actors::sampler::{
-    SamplerChecks, SamplerConfig, SamplerHandle, sample_channel, spawn_sampler,
+    LoopParts, SamplerChecks, SamplerConfig, SamplerHandle, sample_channel, spawn_sampler,
 };
 use bedside_runtime::actors::watchdog::{WatchdogConfig, WatchdogHandle, spawn_watchdog};
 use bedside_runtime::controller::ControllerParams;
@@ -168,16 +168,17 @@ impl Robot {
             watchdog.reporter(),
             motion_checks,
         );
+        let parts = LoopParts {
+            counters: devices.counters,
+            checks: sampler_checks,
+            config: sampler_config,
+            faults: watchdog.reporter(),
+            samples: sample_tx,
+            motion: motion_stage,
+        };
         let (sampler, control_thread) = match config.sampler.loop_kind {
             LoopKind::Tokio => {
-                let (sampler, task) = spawn_sampler(
-                    devices.counters,
-                    sampler_checks,
-                    sampler_config,
-                    watchdog.reporter(),
-                    sample_tx,
-                    motion_stage,
-                );
+                let (sampler, task) = spawn_sampler(parts);
                 track(&mut tasks, "control loop", task);
                 (sampler, None)
             }
@@ -188,17 +189,9 @@ impl Robot {
                     cpu: config.sampler.cpu,
                     wake_ahead: Duration::from_micros(config.sampler.wake_ahead_us),
                 };
-                let spawned = spawn_control_thread(
-                    devices.counters,
-                    sampler_checks,
-                    sampler_config,
-                    options,
-                    watchdog.reporter(),
-                    sample_tx,
-                    motion_stage,
-                )
-                .await
-                .map_err(|e| StartError::ControlThread(e.to_string()))?;
+                let spawned = spawn_control_thread(parts, options)
+                    .await
+                    .map_err(|e| StartError::ControlThread(e.to_string()))?;
                 track(&mut tasks, "control thread", spawned.thread_task);
                 (spawned.sampler, Some(spawned.thread))
             }

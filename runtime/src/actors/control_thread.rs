@@ -21,15 +21,12 @@
 //! requirement ("stop within one sample period of the fault being detectable") allows exactly
 //! that.
 
-use super::motion::Motion;
-use super::sampler::{SamplerChecks, SamplerConfig, SamplerCycle, SamplerHandle};
-use super::{FaultReporter, Sample};
-use crate::hal::WheelCounters;
+use super::sampler::{LoopParts, SamplerCycle, SamplerHandle};
 use crate::timing::LoopKind;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
-use tokio::sync::{oneshot, watch};
+use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
 use tokio::time::Instant;
 
@@ -113,16 +110,12 @@ impl Drop for ExitSignal {
     }
 }
 
-/// Starts the control thread, which owns `motion` from then on.
+/// Starts the control thread, which owns the loop's parts from then on.
 pub async fn spawn_control_thread(
-    counters: Box<dyn WheelCounters>,
-    checks: SamplerChecks,
-    config: SamplerConfig,
+    parts: LoopParts,
     options: RealtimeOptions,
-    faults: FaultReporter,
-    tx: watch::Sender<Option<Sample>>,
-    motion: Motion,
 ) -> Result<Spawned, SpawnError> {
+    let period = parts.config.period;
     let stop = Arc::new(AtomicBool::new(false));
     let (ready_tx, ready_rx) = oneshot::channel();
     let (exit_tx, exit_rx) = oneshot::channel();
@@ -144,16 +137,8 @@ pub async fn spawn_control_thread(
             };
             let (mut cycle, metrics) = {
                 let _in_runtime = runtime.enter();
-                let rx = tx.subscribe();
-                let (cycle, metrics) = SamplerCycle::new(
-                    counters,
-                    checks,
-                    config,
-                    LoopKind::DedicatedThread,
-                    faults,
-                    tx,
-                    motion,
-                );
+                let rx = parts.samples.subscribe();
+                let (cycle, metrics) = SamplerCycle::new(parts, LoopKind::DedicatedThread);
                 (cycle, SamplerHandle::new(rx, metrics))
             };
             if ready_tx.send(Ok((metrics, report))).is_err() {
@@ -200,7 +185,7 @@ pub async fn spawn_control_thread(
         thread: ControlThread {
             stop,
             thread: Some(thread),
-            period: config.period,
+            period,
             realtime: report,
         },
     })

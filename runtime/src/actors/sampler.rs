@@ -79,6 +79,18 @@ pub struct SamplerChecks {
     pub condition: watch::Sender<Condition>,
 }
 
+/// What a control loop is made of, whichever implementation runs it.
+pub struct LoopParts {
+    pub counters: Box<dyn WheelCounters>,
+    pub checks: SamplerChecks,
+    pub config: SamplerConfig,
+    pub faults: FaultReporter,
+    /// Where the samples are published (after their command is written).
+    pub samples: watch::Sender<Option<Sample>>,
+    /// The stage each sample is handed to: the controller and the motors.
+    pub motion: Motion,
+}
+
 /// The sampler's state between cycles, whichever loop drives it.
 pub(crate) struct SamplerCycle {
     counters: Box<dyn WheelCounters>,
@@ -99,16 +111,16 @@ pub(crate) struct SamplerCycle {
 }
 
 impl SamplerCycle {
-    /// A cycle whose first deadline is now, handing its samples to `motion`.
-    pub(crate) fn new(
-        counters: Box<dyn WheelCounters>,
-        checks: SamplerChecks,
-        config: SamplerConfig,
-        loop_kind: LoopKind,
-        faults: FaultReporter,
-        tx: watch::Sender<Option<Sample>>,
-        motion: Motion,
-    ) -> (Self, LoopMetrics) {
+    /// A cycle whose first deadline is now.
+    pub(crate) fn new(parts: LoopParts, loop_kind: LoopKind) -> (Self, LoopMetrics) {
+        let LoopParts {
+            counters,
+            checks,
+            config,
+            faults,
+            samples: tx,
+            motion,
+        } = parts;
         let (metrics, reader) = loop_metrics(loop_kind, config.period);
         let start = Instant::now();
         let cycle = Self {
@@ -232,24 +244,9 @@ impl SamplerCycle {
 ///
 /// A late tick is taken late and the missed ones are counted, never bunched up (the task
 /// sleeps to the cadence's next deadline, which always lies ahead).
-pub fn spawn_sampler(
-    counters: Box<dyn WheelCounters>,
-    checks: SamplerChecks,
-    config: SamplerConfig,
-    faults: FaultReporter,
-    tx: watch::Sender<Option<Sample>>,
-    motion: Motion,
-) -> (SamplerHandle, JoinHandle<()>) {
-    let rx = tx.subscribe();
-    let (mut cycle, metrics) = SamplerCycle::new(
-        counters,
-        checks,
-        config,
-        LoopKind::Tokio,
-        faults,
-        tx,
-        motion,
-    );
+pub fn spawn_sampler(parts: LoopParts) -> (SamplerHandle, JoinHandle<()>) {
+    let rx = parts.samples.subscribe();
+    let (mut cycle, metrics) = SamplerCycle::new(parts, LoopKind::Tokio);
     let task = tokio::spawn(async move {
         while cycle.serve_until_due().await.is_continue()
             && cycle.run(Instant::now()).await.is_continue()
