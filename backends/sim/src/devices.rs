@@ -252,8 +252,9 @@ impl Bumpers for SimBumpers {
     }
 
     /// Sleeps on the world's contact bound (at least one physics step, at most a second), waking
-    /// early when a world at rest is given a command or obstacles change. Cancel-safe: `last` only changes when a state is returned,
-    /// so a dropped call loses nothing and the next call picks the change up.
+    /// early when a world at rest is given a command or obstacles change. Cancel-safe: `last`
+    /// only changes when a state is returned, so a dropped call loses nothing and the next call
+    /// picks the change up.
     async fn next_change(&mut self) -> HalResult<BumperState> {
         let changed = Arc::clone(&self.link.changed);
         loop {

@@ -295,8 +295,7 @@ impl Motion {
                 biased;
                 changed = inbox.safety.changed() => {
                     if changed.is_err() {
-                        actor.stop_motors("watchdog gone").await;
-                        actor.abort(MotionError::Stopped);
+                        actor.shut_down("watchdog gone").await;
                         return ControlFlow::Break(());
                     }
                     let state = inbox.safety.borrow_and_update().clone();
@@ -313,7 +312,7 @@ impl Motion {
                 request = inbox.requests.recv() => match request {
                     Some(request) => actor.on_request(request).await,
                     None => {
-                        actor.stop_motors("motion stage stopping").await;
+                        actor.shut_down("motion stage stopping").await;
                         return ControlFlow::Break(());
                     }
                 },
@@ -335,8 +334,7 @@ impl Motion {
 
     /// Stops the motors as the loop ends for another reason (nobody reads the samples).
     pub(crate) async fn stop(&mut self, reason: &str) {
-        self.actor.stop_motors(reason).await;
-        self.actor.abort(MotionError::Stopped);
+        self.actor.shut_down(reason).await;
     }
 }
 
@@ -605,6 +603,12 @@ impl MotionActor {
         let _ = self.events.send(MotionEvent::Stopped {
             reason: reason.to_string(),
         });
+    }
+
+    /// The stage is ending: motors stopped, any plan failed as `Stopped`.
+    async fn shut_down(&mut self, reason: &str) {
+        self.stop_motors(reason).await;
+        self.abort(MotionError::Stopped);
     }
 
     fn abort(&mut self, error: MotionError) {

@@ -92,6 +92,12 @@ fn sample_age(latest: Option<Sample>, since: Instant, now: Instant) -> Duration 
     }
 }
 
+fn stale(age: Duration) -> Fault {
+    Fault::StaleSamples {
+        age_ms: age.as_millis() as u64,
+    }
+}
+
 /// When the latest sample goes stale: `stale_after` past it (or past `since`, before any).
 fn stale_at(latest: Option<Sample>, since: Instant, stale_after: Duration) -> Instant {
     latest.map_or(since, |s| s.taken_at.max(since)) + stale_after
@@ -180,8 +186,7 @@ pub fn spawn_watchdog(
                     let now = Instant::now();
                     let due = stale_at(latest(), started, config.stale_after);
                     if now >= due {
-                        let age = sample_age(latest(), started, now);
-                        latch(Fault::StaleSamples { age_ms: age.as_millis() as u64 });
+                        latch(stale(sample_age(latest(), started, now)));
                         // Re-armed a bound later, so a dead sampler does not spin this loop.
                         stale_check.as_mut().reset(now + config.stale_after);
                     } else {
@@ -199,9 +204,10 @@ pub fn spawn_watchdog(
                                 crate::hal::ErrorKind::NotConnected,
                                 "the bumper backend failed and is no longer read",
                             )))
-                        } else if sample_age(latest(), started, Instant::now()) >= config.stale_after {
-                            let age = sample_age(latest(), started, Instant::now());
-                            Some(Fault::StaleSamples { age_ms: age.as_millis() as u64 })
+                        } else if let age = sample_age(latest(), started, Instant::now())
+                            && age >= config.stale_after
+                        {
+                            Some(stale(age))
                         } else {
                             conditions.iter().find_map(|c| c.borrow().clone())
                         };
