@@ -19,14 +19,22 @@ async fn the_dedicated_thread_drives_a_mission_and_reports_its_timing() {
     config.watchdog.overrun_limit_periods = 1000;
     config.validate().expect("valid configuration");
     let (robot, sim) = start(&config).await;
-    let (record, _) = run_mission(&robot, go_to(place(1100.0, 1500.0, 0.0))).await;
-    assert_eq!(record.state, MissionState::Done);
-    assert!(
-        (sim.true_pose().x_mm - 1100.0).abs() < 10.0,
-        "{:?}",
-        sim.true_pose()
-    );
+    let goal = place(1100.0, 1500.0, 0.0);
+    let (record, events) = run_mission(&robot, go_to(goal)).await;
     let timing = robot.sampler.metrics().snapshot();
+    // On failure: where the robot is, where it believes it is, what each segment did, and how
+    // the loop kept time, so a failure on a loaded CI host says which of them went wrong.
+    let context = format!(
+        "true {:?}\nbelieved {:?}\nsegments {events:#?}\ntiming {timing:?}",
+        sim.true_pose(),
+        robot.odometer.pose()
+    );
+    assert_eq!(record.state, MissionState::Done, "{context}");
+    // Position and heading: a segment that ends short (a stall misjudged at this period) sends
+    // the navigator into correction moves that turn the robot round.
+    let miss = goal.pose().error_of(&sim.true_pose());
+    assert!(miss.distance_mm < 10.0, "{context}");
+    assert!(miss.heading_rad.abs() < 0.02, "{context}");
     assert_eq!(timing.loop_kind, LoopKind::DedicatedThread);
     assert!(timing.cycles > 10, "{timing:?}");
     assert!(timing.sample_to_command.count > 0, "{timing:?}");

@@ -10,11 +10,38 @@ use common::*;
 
 #[tokio::test(start_paused = true)]
 async fn each_segment_ends_within_one_pulse_of_its_tpc() {
-    let config = empty_room(5000.0, 4000.0, place(700.0, 700.0, 180.0));
+    turn_drive_turn_at_period(50).await;
+}
+
+/// The controller's gains and timeouts are given per second and converted per sample, so the
+/// same mission ends the same way at a faster loop.
+#[tokio::test(start_paused = true)]
+async fn each_segment_ends_within_one_pulse_of_its_tpc_at_20_ms() {
+    turn_drive_turn_at_period(20).await;
+}
+
+#[tokio::test(start_paused = true)]
+async fn each_segment_ends_within_one_pulse_of_its_tpc_at_10_ms() {
+    turn_drive_turn_at_period(10).await;
+}
+
+#[tokio::test(start_paused = true)]
+async fn each_segment_ends_within_one_pulse_of_its_tpc_at_1_ms() {
+    turn_drive_turn_at_period(1).await;
+}
+
+async fn turn_drive_turn_at_period(period_ms: u64) {
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .with_test_writer()
+        .try_init();
+    let mut config = empty_room(5000.0, 4000.0, place(700.0, 700.0, 180.0));
+    config.sampler.period_ms = period_ms;
+    config.validate().expect("valid configuration");
     let (robot, sim) = start(&config).await;
     let goal = place(3900.0, 2800.0, -45.0);
     let (record, motion) = run_mission(&robot, go_to(goal)).await;
-    assert_eq!(record.state, MissionState::Done);
+    assert_eq!(record.state, MissionState::Done, "{motion:#?}");
 
     let kinds: Vec<_> = motion
         .iter()
@@ -48,7 +75,7 @@ async fn each_segment_ends_within_one_pulse_of_its_tpc() {
         let r = outcome.residual();
         assert!(
             r.left.abs() <= 1 && r.right.abs() <= 1,
-            "residual {r:?} of {outcome:?}"
+            "residual {r:?} of {outcome:?} in {motion:#?}"
         );
         assert!(outcome.tpc.left.abs() > 0 && outcome.tpc.right.abs() > 0);
     }
@@ -62,5 +89,6 @@ async fn each_segment_ends_within_one_pulse_of_its_tpc() {
     assert!(odometry.heading_rad.abs() < 0.0067, "odometry {odometry:?}");
     let truth = goal.pose().error_of(&sim.true_pose());
     assert!(truth.distance_mm < 10.0, "true {truth:?}");
+    assert!(truth.heading_rad.abs() < 0.02, "true {truth:?}");
     robot.shutdown().await;
 }

@@ -40,7 +40,7 @@ fn controller(mode: ControllerMode) -> ControllerSettings {
         ki_per_s: 0.1,
         velocity_kp: 0.08,
         velocity_ki_per_s: 4.0,
-        settle_samples: 3,
+        settle_ms: 150,
         correction_timeout_ms: 3000,
     }
 }

@@ -25,12 +25,29 @@ use crate::settings::{ControllerSettings, PlatformSettings};
 use crate::wheels::WheelPair;
 use serde::{Deserialize, Serialize};
 
-/// Ramp samples without any wheel moving after which the segment goes to overshoot correction,
-/// whose breakaway drive gets a wheel that the creep reference cannot move going again.
-const STALL_SAMPLES: u32 = 3;
+/// A ramp in which neither wheel has made a pulse for this many pulse intervals at creep speed
+/// has stalled, and the segment goes to overshoot correction, whose breakaway drive gets a wheel
+/// that the creep reference cannot move going again. The window is in *time*, not samples: at a
+/// 1 ms period a wheel starting at the 30 mm/s creep makes a pulse only every 67 samples, and a
+/// window of a few samples would take every start for a stall.
+const STALL_PULSE_INTERVALS: f64 = 2.0;
 
-/// Breakaway growth per stuck sample, as a fraction of the creep command.
-const BREAKAWAY_STEP: f64 = 0.25;
+/// ... and never fewer samples than this, so one unchanged reading is not a stall.
+const MIN_STALL_SAMPLES: u32 = 3;
+
+/// In overshoot correction, a wheel short of its TPC that has made no pulse for this long counts
+/// as stuck, and its breakaway drive grows. 50 ms is the paper's sample period, at which the rule
+/// was tuned (one unchanged sample); as a time it holds at every period.
+const STUCK_AFTER_S: f64 = 0.05;
+
+/// Breakaway growth per second stuck, as a fraction of the creep command (0.25 per 50 ms sample).
+const BREAKAWAY_PER_S: f64 = 5.0;
+
+/// Samples covering at least `seconds` at `period_s` (at least one). The small tolerance keeps a
+/// duration that is a whole number of periods (50 ms / 50 ms) from rounding up to one more.
+fn samples_covering(seconds: f64, period_s: f64) -> u32 {
+    (seconds / period_s - 1e-9).ceil().max(1.0) as u32
+}
 
 /// Which controller drives the wheels. Read from a string so that an unknown name is answered
 /// with the list of known ones (the `config` crate's own enum error does not list them).
@@ -128,12 +145,30 @@ impl ControllerParams {
             kc: controller.ki_per_s * period_s,
             velocity_kp: controller.velocity_kp,
             velocity_ki: controller.velocity_ki_per_s * period_s,
-            settle_samples: controller.settle_samples,
-            correction_timeout_samples: ((controller.correction_timeout_ms as f64 / 1000.0)
-                / period_s)
-                .ceil()
-                .max(1.0) as u32,
+            settle_samples: samples_covering(controller.settle_ms as f64 / 1000.0, period_s),
+            correction_timeout_samples: samples_covering(
+                controller.correction_timeout_ms as f64 / 1000.0,
+                period_s,
+            ),
         }
+    }
+
+    /// Ramp samples without a pulse on either wheel that make a stall (see
+    /// [`STALL_PULSE_INTERVALS`]).
+    fn stall_samples(&self) -> u32 {
+        let pulse_interval_s = self.mm_per_pulse / self.creep_speed_mm_s;
+        samples_covering(STALL_PULSE_INTERVALS * pulse_interval_s, self.period_s)
+            .max(MIN_STALL_SAMPLES)
+    }
+
+    /// Correction samples without a pulse after which a wheel counts as stuck.
+    fn stuck_samples(&self) -> u32 {
+        samples_covering(STUCK_AFTER_S, self.period_s)
+    }
+
+    /// Breakaway growth per stuck sample, as a fraction of the creep command.
+    fn breakaway_step(&self) -> f64 {
+        BREAKAWAY_PER_S * self.period_s
     }
 
     fn drive_fraction(&self, speed_mm_s: f64) -> f64 {
@@ -195,8 +230,18 @@ pub struct SegmentController {
     /// Independent mode: Σ of each wheel's speed error, in pulses.
     velocity_error_sum: WheelPair<f64>,
     last_counts: WheelPair<i64>,
-    /// Consecutive ramp samples in which neither wheel moved.
+    /// Consecutive ramp samples in which neither wheel moved while the reference was not rising.
     stalled_samples: u32,
+    /// The last ramp step raised the reference: the command grows every sample, so a wheel that
+    /// has not turned yet (a start from rest against friction) is no stall.
+    accelerating: bool,
+    /// Consecutive samples in which each wheel's count did not change.
+    unchanged_samples: WheelPair<u32>,
+    /// The time-based windows of this period: [`ControllerParams::stall_samples`],
+    /// [`ControllerParams::stuck_samples`], [`ControllerParams::breakaway_step`].
+    stall_samples: u32,
+    stuck_samples: u32,
+    breakaway_step: f64,
     /// Overshoot correction: extra drive per wheel, grown while the wheel is stuck short of its
     /// TPC (friction or a load larger than the creep command), so the phase cannot stall.
     breakaway: WheelPair<f64>,
@@ -220,6 +265,11 @@ impl SegmentController {
             velocity_error_sum: WheelPair::splat(0.0),
             last_counts: WheelPair::splat(0),
             stalled_samples: 0,
+            accelerating: true,
+            unchanged_samples: WheelPair::splat(0),
+            stall_samples: params.stall_samples(),
+            stuck_samples: params.stuck_samples(),
+            breakaway_step: params.breakaway_step(),
             breakaway: WheelPair::splat(0.0),
             samples: 0,
             correction_samples: 0,
@@ -250,21 +300,28 @@ impl SegmentController {
     /// One sample: `counts` are the software counters N1, N2 (pulses since the segment began).
     pub fn step(&mut self, counts: WheelPair<i64>) -> Step {
         self.samples += 1;
+        self.unchanged_samples = self.unchanged_samples.zip_with(
+            counts.zip_with(self.last_counts, |n, last| n == last),
+            |u, same| {
+                if same { u + 1 } else { 0 }
+            },
+        );
         // Progress of each wheel along its own direction, and pulses still to go.
         let progress = counts.zip_with(self.direction, |n, d| n as f64 * d);
         let remaining = self.tpc.zip_with(progress, |t, p| t.abs() as f64 - p);
 
         if self.phase == Phase::Ramp {
             let mean_remaining = (remaining.left + remaining.right) / 2.0;
-            self.stalled_samples = if counts == self.last_counts && self.samples > 1 {
-                self.stalled_samples + 1
-            } else {
-                0
-            };
+            self.stalled_samples =
+                if counts == self.last_counts && self.samples > 1 && !self.accelerating {
+                    self.stalled_samples + 1
+                } else {
+                    0
+                };
             if mean_remaining <= self.p.correction_window_pulses as f64
                 || remaining.left <= 0.0
                 || remaining.right <= 0.0
-                || self.stalled_samples >= STALL_SAMPLES
+                || self.stalled_samples >= self.stall_samples
             {
                 self.phase = Phase::OvershootCorrection;
             } else {
@@ -294,10 +351,12 @@ impl SegmentController {
         let to_window_mm =
             (mean_remaining - p.correction_window_pulses as f64).max(0.0) * p.mm_per_pulse;
         let braking = (p.creep_speed_mm_s.powi(2) + 2.0 * p.accel_mm_s2 * to_window_mm).sqrt();
+        let before = self.reference_mm_s;
         self.reference_mm_s = (self.reference_mm_s + p.accel_mm_s2 * p.period_s)
             .min(p.max_speed_mm_s)
             .min(braking)
             .max(p.creep_speed_mm_s);
+        self.accelerating = self.reference_mm_s > before;
         let reference = p.drive_fraction(self.reference_mm_s);
 
         let magnitudes = match p.mode {
@@ -346,17 +405,14 @@ impl SegmentController {
     fn correction_step(&mut self, counts: WheelPair<i64>) -> Step {
         let creep = self.p.drive_fraction(self.p.creep_speed_mm_s);
         let ceiling = self.p.drive_fraction(self.p.max_speed_mm_s);
+        let step = creep * self.breakaway_step;
         for wheel in crate::wheels::Wheel::BOTH {
-            let (n, t, last) = (
-                *counts.get(wheel),
-                *self.tpc.get(wheel),
-                *self.last_counts.get(wheel),
-            );
+            let (n, t) = (*counts.get(wheel), *self.tpc.get(wheel));
             let boost = self.breakaway.get_mut(wheel);
             if n == t {
                 *boost = 0.0;
-            } else if n == last {
-                *boost = (*boost + creep * BREAKAWAY_STEP).min(ceiling - creep);
+            } else if *self.unchanged_samples.get(wheel) >= self.stuck_samples {
+                *boost = (*boost + step).min(ceiling - creep);
             }
         }
         let on_target = counts == self.tpc;
@@ -464,11 +520,18 @@ pub(crate) mod tests {
         tpc: WheelPair<i64>,
         load: WheelPair<f64>,
     ) -> (SegmentOutcome, Vec<i64>) {
-        let p = params(mode);
+        run_with(params(mode), tpc, load)
+    }
+
+    fn run_with(
+        p: ControllerParams,
+        tpc: WheelPair<i64>,
+        load: WheelPair<f64>,
+    ) -> (SegmentOutcome, Vec<i64>) {
         let mut plant = Plant::new(load);
         let mut ctl = SegmentController::new(p, tpc);
         let mut diffs = Vec::new();
-        for _ in 0..5000 {
+        for _ in 0..200_000 {
             let n = plant.counts();
             diffs.push(n.left.abs() - n.right.abs());
             match ctl.step(n) {
@@ -522,6 +585,55 @@ pub(crate) mod tests {
                 assert_eq!(outcome.residual(), WheelPair::splat(0), "{mode} {tpc:?}");
             }
         }
+    }
+
+    /// The same segment at the paper's period and at faster loops: the windows that judge a stall,
+    /// a stuck wheel and a settled one are times, so a faster loop neither mistakes the slow
+    /// start at creep speed for a stall (which once sent whole segments into the correction
+    /// phase at 20 ms, ending them short at its timeout) nor ends a segment early.
+    #[test]
+    fn a_segment_ends_on_its_tpc_in_the_same_time_at_every_period() {
+        let at = |period_s: f64| {
+            let mut p = params(ControllerMode::CrossCoupledPi);
+            p.period_s = period_s;
+            p.kc = 0.08 * period_s; // the same integral gain per second
+            p.settle_samples = samples_covering(0.1, period_s);
+            p.correction_timeout_samples = samples_covering(3.0, period_s);
+            p
+        };
+        for tpc in [WheelPair::splat(150), WheelPair::new(-384, 384)] {
+            let (paper, _) = run_with(at(0.05), tpc, LOAD);
+            let paper_s = f64::from(paper.samples) * 0.05;
+            for period_s in [0.02, 0.01, 0.001] {
+                let p = at(period_s);
+                let (outcome, _) = run_with(p, tpc, LOAD);
+                assert!(outcome.settled, "{period_s} s, {tpc:?}: {outcome:?}");
+                assert_eq!(outcome.residual(), WheelPair::splat(0), "{period_s} s");
+                let seconds = f64::from(outcome.samples) * period_s;
+                assert!(
+                    (seconds - paper_s).abs() < 0.25 * paper_s,
+                    "{period_s} s, {tpc:?}: {seconds:.2} s against {paper_s:.2} s at 50 ms"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn stall_and_stuck_windows_are_times() {
+        let mut p = params(ControllerMode::CrossCoupledPi);
+        // At 50 ms: the rules as tuned (3 samples; 1 sample; a quarter of creep per sample).
+        assert_eq!(
+            (p.stall_samples(), p.stuck_samples(), p.breakaway_step()),
+            (3, 1, 0.25)
+        );
+        p.period_s = 0.001;
+        // Two pulse intervals at 30 mm/s: 133.3 ms; 50 ms; the same growth per second.
+        assert_eq!((p.stall_samples(), p.stuck_samples()), (134, 50));
+        assert!((p.breakaway_step() - 0.005).abs() < 1e-12);
+        // A fast creep never makes a stall of fewer than three samples.
+        p.period_s = 0.05;
+        p.creep_speed_mm_s = 100.0;
+        assert_eq!(p.stall_samples(), MIN_STALL_SAMPLES);
     }
 
     #[test]

@@ -272,8 +272,10 @@ pub struct ControllerSettings {
     pub velocity_kp: f64,
     /// Independent mode: per-wheel velocity loop integral gain, per second.
     pub velocity_ki_per_s: f64,
-    /// Consecutive samples both wheels must sit exactly on their TPC for a segment to end.
-    pub settle_samples: u32,
+    /// How long both wheels must sit still, exactly on their TPC, for a segment to end (rounded
+    /// up to whole samples). A time, not a sample count, so that "still" means the same at a
+    /// 1 ms period as at the paper's 50 ms.
+    pub settle_ms: u64,
     /// Longest the overshoot-correction phase may take before the segment ends with a residual.
     pub correction_timeout_ms: u64,
 }
@@ -321,8 +323,8 @@ impl ControllerSettings {
             self.velocity_ki_per_s,
             "drive fraction per pulse-second",
         );
-        if self.settle_samples == 0 {
-            c.invalid("controller.settle_samples", 0, "at least 1 sample");
+        if self.settle_ms == 0 {
+            c.invalid("controller.settle_ms", 0, "at least 1 millisecond");
         }
         if self.correction_timeout_ms == 0 {
             c.invalid(
