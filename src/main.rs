@@ -1,6 +1,7 @@
 //! `bedside`: run the robot, check a configuration, and talk to a running robot.
 
 mod remote;
+mod signals;
 
 use bedside::report::{self, MissionReport};
 use bedside::{BedsideConfig, ConfigError, Robot, api};
@@ -606,28 +607,19 @@ fn config_error(e: &ConfigError) -> ExitCode {
     ExitCode::from(EXIT_CONFIG)
 }
 
-/// Resolves on Ctrl-C or SIGTERM.
-async fn shutdown_signal() -> &'static str {
-    let terminate = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
-            }
-            Err(e) => {
-                tracing::warn!(error = %e, "cannot listen for SIGTERM");
-                std::future::pending::<()>().await
-            }
-        }
-    };
-    tokio::select! {
-        _ = tokio::signal::ctrl_c() => "SIGINT",
-        () = terminate => "SIGTERM",
-    }
-}
-
 /// Runs the robot. Without `serve` the run ends when the startup missions are done (or the queue
 /// pauses); with it the API is served and the run goes on until a signal.
 async fn run(config: BedsideConfig, serve: bool, can_log: Option<PathBuf>) -> ExitCode {
+    // Before anything can move (see `signals`).
+    let mut signals = match signals::ShutdownSignals::listen() {
+        Ok(signals) => signals,
+        Err(e) => {
+            eprintln!(
+                "cannot listen for SIGINT and SIGTERM: {e}; not starting a robot that a signal could not stop"
+            );
+            return ExitCode::from(EXIT_FAILED);
+        }
+    };
     let opened = match bedside::backends::connect(&config, can_log.as_deref()).await {
         Ok(opened) => opened,
         Err(e) => {
@@ -708,13 +700,11 @@ async fn run(config: BedsideConfig, serve: bool, can_log: Option<PathBuf>) -> Ex
     let mut finished: BTreeSet<MissionId> = BTreeSet::new();
     let mut stopped_by = None;
     let mut broken = None;
-    let signal = shutdown_signal();
-    tokio::pin!(signal);
     let mut fixes = robot.relocaliser.subscribe();
     let mut modes = robot.modes.subscribe();
     while serve || !expected.is_subset(&finished) {
         tokio::select! {
-            name = &mut signal => {
+            name = signals.recv() => {
                 say!("{name}: stopping the motors");
                 stopped_by = Some(name);
                 break;
