@@ -45,7 +45,7 @@ const BREAKAWAY_PER_S: f64 = 5.0;
 
 /// Samples covering at least `seconds` at `period_s` (at least one). The small tolerance keeps a
 /// duration that is a whole number of periods (50 ms / 50 ms) from rounding up to one more.
-fn samples_covering(seconds: f64, period_s: f64) -> u32 {
+pub(crate) fn samples_covering(seconds: f64, period_s: f64) -> u32 {
     (seconds / period_s - 1e-9).ceil().max(1.0) as u32
 }
 

@@ -3,9 +3,10 @@
 //! commands sample by sample — through the same motion actor as the missions, so the watchdog
 //! applies to manual driving too.
 
-use crate::controller::ControllerParams;
+use crate::controller::{ControllerParams, samples_covering};
 use crate::hal::DriveCommand;
 use crate::wheels::WheelPair;
+use std::collections::VecDeque;
 
 /// How stick deflection becomes motion.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -59,6 +60,11 @@ const SPEED_KP: f64 = 0.0005;
 /// mm/s and per mm so they keep their meaning at another sample period.
 const SPEED_KI: f64 = 0.01;
 
+/// The measured speed is the travel over the last 50 ms (one sample at the paper's period): at
+/// 1 ms one 2 mm pulse in a sample would read as 2000 mm/s and the next empty sample as 0, and
+/// the proportional term would chatter between full brake and push every millisecond.
+const SPEED_WINDOW_S: f64 = 0.05;
+
 /// The per-wheel speed loop for manual driving: each wheel's reference ramps toward its setpoint
 /// at the controller's acceleration, and a PI loop on the measured speed adds to the feed-forward
 /// command. Created afresh each time manual driving starts, so its integrators start from zero
@@ -69,7 +75,10 @@ pub struct ManualController {
     reference_mm_s: WheelPair<f64>,
     /// Integral of the speed error: how far (mm) each wheel lags its reference.
     lag_mm: WheelPair<f64>,
-    last_counts: Option<WheelPair<i64>>,
+    /// The counts of the last samples, oldest first: the speed window, up to `window + 1` long.
+    recent_counts: VecDeque<WheelPair<i64>>,
+    /// Samples in [`SPEED_WINDOW_S`].
+    window: usize,
 }
 
 impl ManualController {
@@ -78,7 +87,8 @@ impl ManualController {
             params,
             reference_mm_s: WheelPair::splat(0.0),
             lag_mm: WheelPair::splat(0.0),
-            last_counts: None,
+            recent_counts: VecDeque::new(),
+            window: samples_covering(SPEED_WINDOW_S, params.period_s) as usize,
         }
     }
 
@@ -94,14 +104,21 @@ impl ManualController {
             let s = if s.is_finite() { s } else { 0.0 };
             r + (s - r).clamp(-max_change, max_change)
         });
-        // The first sample has no speed measurement yet: feed-forward only.
-        let error = match self.last_counts {
-            Some(last) => self.reference_mm_s.zip_with(counts.since(last), |r, n| {
-                r - n as f64 * p.mm_per_pulse / p.period_s
-            }),
+        // The first sample has no speed measurement yet: feed-forward only. Until the window is
+        // full the speed is measured over the samples there are.
+        let error = match self.recent_counts.front() {
+            Some(&oldest) => {
+                let span_s = self.recent_counts.len() as f64 * p.period_s;
+                self.reference_mm_s.zip_with(counts.since(oldest), |r, n| {
+                    r - n as f64 * p.mm_per_pulse / span_s
+                })
+            }
             None => WheelPair::splat(0.0),
         };
-        self.last_counts = Some(counts);
+        if self.recent_counts.len() == self.window {
+            self.recent_counts.pop_front();
+        }
+        self.recent_counts.push_back(counts);
         // Anti-windup: the integral alone never asks for more than full drive.
         let limit = 1.0 / SPEED_KI;
         self.lag_mm = self
@@ -182,19 +199,7 @@ mod tests {
             (first.left.fraction() - 15.0 / 500.0).abs() < 0.01,
             "{first:?}"
         );
-        // A plant whose right wheel gives only 60 % of the speed its command asks for (a load):
-        // the integral makes up for it, so both wheels reach the setpoint.
-        let gain = WheelPair::new(1.0, 0.6);
-        let mut travel = WheelPair::splat(0.0_f64);
-        let mut command = first;
-        let mut speed = WheelPair::splat(0.0);
-        for _ in 0..200 {
-            // First-order motors (80 ms time constant) sampled every 50 ms.
-            let steady = command.zip_with(gain, |c, g| c.fraction() * 500.0 * g);
-            speed = speed.zip_with(steady, |v, s| v + (s - v) * 0.625);
-            travel = travel.zip_with(speed, |t, v| t + v * 0.05);
-            command = c.step(travel.map(|t| (t / 2.0).round() as i64), target);
-        }
+        let (speed, command, _) = run_loaded_plant(params(), 10.0);
         assert!(
             command.right.fraction() > command.left.fraction() * 1.4,
             "{command:?}"
@@ -203,6 +208,55 @@ mod tests {
             (speed.left - 200.0).abs() < 25.0 && (speed.right - 200.0).abs() < 25.0,
             "{speed:?}"
         );
+    }
+
+    /// The same loaded plant at faster loops: both wheels still reach the setpoint, and the
+    /// loaded wheel's command over the last second stays within 0.1 of drive instead of
+    /// chattering between brake and push with each pulse.
+    #[test]
+    fn the_speed_loop_holds_its_setpoint_at_faster_periods() {
+        for period_s in [0.02, 0.01, 0.001] {
+            let mut p = params();
+            p.period_s = period_s;
+            let (speed, _, commands) = run_loaded_plant(p, 10.0);
+            assert!(
+                (speed.left - 200.0).abs() < 25.0 && (speed.right - 200.0).abs() < 25.0,
+                "{period_s} s: {speed:?}"
+            );
+            let last_second = &commands[commands.len() - (1.0 / period_s) as usize..];
+            let (lo, hi) = last_second
+                .iter()
+                .fold((f64::MAX, f64::MIN), |(lo, hi), &u| (lo.min(u), hi.max(u)));
+            assert!(hi - lo < 0.1, "{period_s} s: command between {lo} and {hi}");
+        }
+    }
+
+    /// A plant whose right wheel gives only 60 % of the speed its command asks for (a load), driven
+    /// at 200 mm/s for `seconds`: the integral makes up for the load, so both wheels reach the
+    /// setpoint. Returns the speeds, the last command and the right wheel's command at every
+    /// sample.
+    fn run_loaded_plant(
+        p: ControllerParams,
+        seconds: f64,
+    ) -> (WheelPair<f64>, WheelPair<DriveCommand>, Vec<f64>) {
+        let mut c = ManualController::new(p);
+        let period_s = p.period_s;
+        let target = WheelPair::splat(200.0);
+        let gain = WheelPair::new(1.0, 0.6);
+        // First-order motors, 80 ms time constant, exact over each sample.
+        let decay = 1.0 - (-period_s / 0.08_f64).exp();
+        let mut travel = WheelPair::splat(0.0_f64);
+        let mut speed = WheelPair::splat(0.0);
+        let mut command = c.step(WheelPair::splat(0), target);
+        let mut right = Vec::new();
+        for _ in 0..(seconds / period_s).round() as usize {
+            let steady = command.zip_with(gain, |c, g| c.fraction() * 500.0 * g);
+            speed = speed.zip_with(steady, |v, s| v + (s - v) * decay);
+            travel = travel.zip_with(speed, |t, v| t + v * period_s);
+            command = c.step(travel.map(|t| (t / 2.0).round() as i64), target);
+            right.push(command.right.fraction());
+        }
+        (speed, command, right)
     }
 
     #[test]
