@@ -102,8 +102,6 @@ pub(crate) struct SamplerCycle {
     /// The stage each sample is handed to: the controller and the motors.
     motion: Motion,
     cadence: Cadence,
-    /// The tokio loop's timer, moved to each deadline (one registration per cycle).
-    timer: Pin<Box<Sleep>>,
     overruns: OverrunGuard,
     metrics: MetricsWriter,
     seq: u64,
@@ -131,7 +129,6 @@ impl SamplerCycle {
             tx,
             motion,
             cadence: Cadence::new(start, config.period),
-            timer: Box::pin(tokio::time::sleep_until(start)),
             overruns: OverrunGuard::new(config.overrun_limit),
             metrics,
             seq: 0,
@@ -145,14 +142,15 @@ impl SamplerCycle {
         self.cadence.deadline()
     }
 
-    /// Serves the motion stage's inbox until the next cycle is due on the tokio timer. Breaks
-    /// when the motion stage has ended.
-    pub(crate) async fn serve_until_due(&mut self) -> ControlFlow<()> {
+    /// Serves the motion stage's inbox until the next cycle is due on `timer` (the tokio loop's
+    /// one timer, moved to each deadline: one registration per cycle). Breaks when the motion
+    /// stage has ended.
+    async fn serve_until_due(&mut self, mut timer: Pin<&mut Sleep>) -> ControlFlow<()> {
         let deadline = self.cadence.deadline();
-        if self.timer.deadline() != deadline {
-            self.timer.as_mut().reset(deadline);
+        if timer.deadline() != deadline {
+            timer.as_mut().reset(deadline);
         }
-        self.motion.serve_until(self.timer.as_mut()).await
+        self.motion.serve_until(timer).await
     }
 
     /// Serves whatever the motion stage has been sent, without waiting (the dedicated thread,
@@ -248,7 +246,8 @@ pub fn spawn_sampler(parts: LoopParts) -> (SamplerHandle, JoinHandle<()>) {
     let rx = parts.samples.subscribe();
     let (mut cycle, metrics) = SamplerCycle::new(parts, LoopKind::Tokio);
     let task = tokio::spawn(async move {
-        while cycle.serve_until_due().await.is_continue()
+        let mut timer = std::pin::pin!(tokio::time::sleep_until(cycle.deadline()));
+        while cycle.serve_until_due(timer.as_mut()).await.is_continue()
             && cycle.run(Instant::now()).await.is_continue()
         {}
     });

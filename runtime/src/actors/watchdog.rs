@@ -269,33 +269,40 @@ mod tests {
         (handle, tx, task)
     }
 
-    fn publish(tx: &watch::Sender<Option<Sample>>, seq: u64, since_previous: Duration) {
-        tx.send_replace(Some(Sample {
+    fn sample(seq: u64, taken_at: Instant, since_previous: Duration) -> Sample {
+        Sample {
             seq,
             counts: WheelPair::splat(0),
-            taken_at: Instant::now(),
+            taken_at,
             since_previous,
             missed_ticks: 0,
-        }));
+        }
+    }
+
+    /// Publishes sample `seq`, taken now.
+    fn publish(tx: &watch::Sender<Option<Sample>>, seq: u64, since_previous: Duration) {
+        tx.send_replace(Some(sample(seq, Instant::now(), since_previous)));
+    }
+
+    /// Publishes samples `1..=count`, one every period.
+    async fn publish_every_period(tx: &watch::Sender<Option<Sample>>, count: u64) {
+        for seq in 1..=count {
+            publish(tx, seq, PERIOD);
+            tokio::time::sleep(PERIOD).await;
+        }
     }
 
     #[tokio::test(start_paused = true)]
     async fn samples_every_period_never_go_stale() {
         let (watchdog, tx, _task) = start();
-        for seq in 1..=100 {
-            publish(&tx, seq, PERIOD);
-            tokio::time::sleep(PERIOD).await;
-        }
+        publish_every_period(&tx, 100).await;
         assert_eq!(watchdog.safety(), Safety::Clear);
     }
 
     #[tokio::test(start_paused = true)]
     async fn a_gap_is_latched_the_stale_bound_after_the_last_sample() {
         let (watchdog, tx, _task) = start();
-        for seq in 1..=5 {
-            publish(&tx, seq, PERIOD);
-            tokio::time::sleep(PERIOD).await;
-        }
+        publish_every_period(&tx, 5).await;
         // The last sample was taken one period ago; nothing more comes.
         let last = Instant::now() - PERIOD;
         let mut safety = watchdog.subscribe();
@@ -339,13 +346,7 @@ mod tests {
     #[test]
     fn age_is_the_longer_of_the_time_since_and_the_gap_before() {
         let t0 = Instant::now();
-        let sample = |at, gap| Sample {
-            seq: 1,
-            counts: WheelPair::splat(0),
-            taken_at: at,
-            since_previous: gap,
-            missed_ticks: 0,
-        };
+        let sample = |at, gap| sample(1, at, gap);
         let ms = Duration::from_millis;
         assert_eq!(sample_age(None, t0, t0 + ms(30)), ms(30));
         assert_eq!(
