@@ -43,6 +43,11 @@ pub struct SimSettings {
     /// Faults injected at given times into the run (README: the fault matrix).
     #[serde(default)]
     pub faults: Vec<crate::faults::ScheduledFault>,
+    /// Master seed of the simulator's non-systematic error sources (the floor, the tyres, the
+    /// encoders' edges): one run is one draw of them, and the accuracy bench's Monte Carlo runs
+    /// differ only in this seed. The range finders and `slip` keep their own seeds.
+    #[serde(default)]
+    pub seed: u64,
 }
 
 /// `[sim.ranging]`: how the simulated ultrasonic sensors err.
@@ -228,6 +233,7 @@ impl SimSettings {
             slip: None,
             ranging: SimRangingSettings::default(),
             faults: Vec::new(),
+            seed: 1,
         }
     }
 
