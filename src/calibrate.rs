@@ -261,7 +261,7 @@ async fn drive_square(
         geometry: config.platform.geometry(),
         motion: robot.motion.clone(),
         odometer: robot.odometer.clone(),
-        tolerance: config.navigation.tolerance(),
+        tolerance: config.navigation.tolerance(&config.platform),
     };
     let goals = square(Pose::new(start.x_mm, start.y_mm, 0.0), side, clockwise);
     let result = navigator.drive(&goals).await;

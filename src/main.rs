@@ -140,7 +140,11 @@ enum BenchCommand {
         quick: bool,
     },
     /// The gain sweep the defaults were chosen from (cross-coupled PI and independent loops).
-    Gains,
+    Gains {
+        /// Sample period in milliseconds (the settings are physical: the same grid at any period).
+        #[arg(long, default_value_t = 50)]
+        period_ms: u64,
+    },
     /// The control loop on the wall clock: lateness, sample → command latency and CPU of both
     /// loop implementations, idle and with a CPU hog on the other core.
     Timing {
@@ -277,8 +281,8 @@ fn main() -> ExitCode {
             command: BenchCommand::Accuracy { out, quick },
         } => bench_accuracy(&out, quick),
         Command::Bench {
-            command: BenchCommand::Gains,
-        } => bench_gains(),
+            command: BenchCommand::Gains { period_ms },
+        } => bench_gains(period_ms),
         Command::Bench {
             command:
                 BenchCommand::Timing {
@@ -490,60 +494,32 @@ fn bench_sim_speed(simulated: std::time::Duration) -> ExitCode {
     }
 }
 
-fn bench_gains() -> ExitCode {
+fn bench_gains(period_ms: u64) -> ExitCode {
     use bedside::bench::gains;
-    use bedside_runtime::controller::ControllerMode;
     let defaults = match bedside::bench::hermetic_defaults() {
         Ok(c) => c.controller,
         Err(e) => return config_error(&e),
     };
-    let total = (gains::PI_KP.len() * gains::PI_KI.len()
-        + gains::IND_KP.len() * gains::IND_KI.len()) as u64;
+    let grids = [gains::PI_GRID, gains::INDEPENDENT_GRID];
+    let total = grids.iter().map(|g| g.len() as u64).sum();
     let bar = indicatif::ProgressBar::new(total);
     let tick = || bar.inc(1);
-    let pi = gains::sweep(
-        ControllerMode::CrossCoupledPi,
-        &gains::PI_KP,
-        &gains::PI_KI,
-        &tick,
-    );
-    let ind = gains::sweep(
-        ControllerMode::Independent,
-        &gains::IND_KP,
-        &gains::IND_KI,
-        &tick,
-    );
-    bar.finish_and_clear();
-    match (pi, ind) {
-        (Ok(pi), Ok(ind)) => {
-            say!(
+    for grid in &grids {
+        match gains::sweep(grid, period_ms, &tick) {
+            Ok(points) => say!(
                 "{}",
-                gains::render(
-                    "cross-coupled-pi (kp, ki_per_s)",
-                    &gains::PI_KP,
-                    &gains::PI_KI,
-                    &pi,
-                    (defaults.kp, defaults.ki_per_s)
-                )
-            );
-            say!(
-                "{}",
-                gains::render(
-                    "independent (velocity_kp, velocity_ki_per_s)",
-                    &gains::IND_KP,
-                    &gains::IND_KI,
-                    &ind,
-                    (defaults.velocity_kp, defaults.velocity_ki_per_s)
-                )
-            );
-            say!("* = the default in config/default.toml");
-            ExitCode::SUCCESS
-        }
-        (Err(e), _) | (_, Err(e)) => {
-            eprintln!("the sweep could not run: {e}");
-            ExitCode::from(EXIT_FAILED)
+                gains::render(grid, period_ms, &points, grid.point_of(&defaults))
+            ),
+            Err(e) => {
+                bar.finish_and_clear();
+                eprintln!("the sweep could not run: {e}");
+                return ExitCode::from(EXIT_FAILED);
+            }
         }
     }
+    bar.finish_and_clear();
+    say!("* = the default in config/default.toml");
+    ExitCode::SUCCESS
 }
 
 fn write_accuracy_outputs(
@@ -701,6 +677,8 @@ async fn run(config: BedsideConfig, serve: bool, can_log: Option<PathBuf>) -> Ex
     let mut stopped_by = None;
     let mut broken = None;
     let mut fixes = robot.relocaliser.subscribe();
+    // The odometry pose the last fix started from, until the mission that made it finishes.
+    let mut fix_before = None;
     let mut modes = robot.modes.subscribe();
     while serve || !expected.is_subset(&finished) {
         tokio::select! {
@@ -715,12 +693,8 @@ async fn run(config: BedsideConfig, serve: bool, can_log: Option<PathBuf>) -> Ex
                 break;
             }
             fix = fixes.recv() => match fix {
-                Ok(FixEvent::Succeeded(r)) => say!(
-                    "    re-localised from {} range(s): odometry {} → {} (largest residual {:.1} mm)",
-                    r.observations, r.before, r.after, r.max_residual_mm
-                ),
-                Ok(FixEvent::Failed { reason }) => say!("    re-localisation failed: {reason}"),
-                Ok(FixEvent::Started) | Err(RecvError::Lagged(_)) => {}
+                Ok(fix) => fix_before = print_fix(&fix).or(fix_before),
+                Err(RecvError::Lagged(_)) => {}
                 Err(RecvError::Closed) => break,
             },
             changed = modes.changed() => {
@@ -746,11 +720,18 @@ async fn run(config: BedsideConfig, serve: bool, can_log: Option<PathBuf>) -> Ex
                 Ok(MissionEvent::StepStarted { id, step, description }) => {
                     say!("mission {id} step {}: {description}", step + 1);
                 }
+                Ok(MissionEvent::OffTarget { drive, .. }) => say!("    {drive}"),
                 Ok(MissionEvent::Finished(record)) => {
+                    // The relocaliser sends its event before it answers the mission, so a fix
+                    // of this mission is already in its channel: print it first.
+                    while let Ok(fix) = fixes.try_recv() {
+                        fix_before = print_fix(&fix).or(fix_before);
+                    }
+                    let odometry_before_fix = fix_before.take();
                     let true_pose = sim.as_ref().map(|s| s.true_pose());
                     say!("mission {} {}: {}", record.id, record.mission, state_word(&record.state));
                     finished.insert(record.id);
-                    reports.push(MissionReport { record, true_pose });
+                    reports.push(MissionReport { record, true_pose, odometry_before_fix });
                 }
                 Ok(MissionEvent::Paused { reason }) => {
                     say!("queue paused: {reason}");
@@ -829,6 +810,27 @@ async fn start_api(
     Ok((Some(stop_tx), Some(server)))
 }
 
+/// Prints a re-localisation event; returns the odometry pose a successful fix started from.
+fn print_fix(fix: &FixEvent) -> Option<bedside_runtime::pose::Pose> {
+    match fix {
+        FixEvent::Succeeded(r) => {
+            say!(
+                "    re-localised from {} range(s): odometry {} → {} (largest residual {:.1} mm)",
+                r.observations,
+                r.before,
+                r.after,
+                r.max_residual_mm
+            );
+            Some(r.before)
+        }
+        FixEvent::Failed { reason } => {
+            say!("    re-localisation failed: {reason}");
+            None
+        }
+        FixEvent::Started => None,
+    }
+}
+
 fn print_motion(event: &MotionEvent) {
     match event {
         MotionEvent::SegmentStarted { index, of, segment } => {
@@ -851,7 +853,7 @@ fn print_motion(event: &MotionEvent) {
                 if outcome.settled {
                     ""
                 } else {
-                    " (correction timed out)"
+                    " (correction timed out: off target)"
                 }
             );
         }

@@ -1,5 +1,7 @@
 //! The end-of-run table: for each mission, the commanded pose against the odometry pose and,
-//! in the simulator, the true pose.
+//! in the simulator, the true pose. For a mission that renewed its position at home, the
+//! odometry pose is the one *before* the fix: after it, the "odometry error" would be the range
+//! finders' noise, not odometry's.
 
 use bedside_mission::{MissionRecord, MissionState};
 use bedside_runtime::pose::Pose;
@@ -9,6 +11,8 @@ use bedside_runtime::pose::Pose;
 pub struct MissionReport {
     pub record: MissionRecord,
     pub true_pose: Option<Pose>,
+    /// The odometry pose the home fix started from, for a mission that made one.
+    pub odometry_before_fix: Option<Pose>,
 }
 
 fn pose_cell(p: Option<Pose>) -> String {
@@ -58,18 +62,29 @@ pub fn render(reports: &[MissionReport]) -> String {
     ));
     for r in reports {
         let m = &r.record;
+        let odometry = r.odometry_before_fix.or(m.odometry);
         let line = format!(
             "{:<4} {:<36} {:<25} {:<25} {:<25} {:<18} {}",
             m.id.to_string(),
             truncate(&m.mission.to_string(), 36),
             pose_cell(m.commanded),
-            pose_cell(m.odometry),
+            pose_cell(odometry),
             pose_cell(r.true_pose),
-            error_cell(m.commanded, m.odometry),
+            error_cell(m.commanded, odometry),
             error_cell(m.commanded, r.true_pose),
         );
         out.push_str(line.trim_end());
         out.push('\n');
+        if r.odometry_before_fix.is_some() {
+            out.push_str(&format!(
+                "     └─ odometry before the home fix; after it {} ({} from the commanded pose)\n",
+                pose_cell(m.odometry).trim(),
+                error_cell(m.commanded, m.odometry).trim()
+            ));
+        }
+        for miss in &m.off_target {
+            out.push_str(&format!("     └─ {miss}\n"));
+        }
         if !matches!(m.state, MissionState::Done) {
             out.push_str(&format!("     └─ {}\n", state_cell(&m.state)));
         }
@@ -101,6 +116,7 @@ mod tests {
                 ..MissionRecord::new(MissionId(1), Mission::Home, Priority::Normal)
             },
             true_pose: Some(commanded),
+            odometry_before_fix: None,
         };
         let failed = MissionReport {
             record: MissionRecord {
@@ -110,10 +126,42 @@ mod tests {
                 ..MissionRecord::new(MissionId(2), Mission::Home, Priority::Normal)
             },
             true_pose: None,
+            odometry_before_fix: None,
         };
         let table = render(&[done, failed]);
         assert!(table.contains("   5.0 mm  +0.50°"), "{table}");
         assert!(table.contains("   0.0 mm  +0.00°"), "{table}");
         assert!(table.contains("FAILED: bumper"), "{table}");
+    }
+
+    #[test]
+    fn a_home_fix_shows_odometry_before_it_and_off_target_drives_are_listed() {
+        let commanded = Pose::from_degrees(700.0, 700.0, 180.0);
+        let mut record = MissionRecord {
+            state: MissionState::Done,
+            commanded: Some(commanded),
+            odometry: Some(Pose::from_degrees(700.5, 700.0, 180.0)),
+            ..MissionRecord::new(MissionId(3), Mission::Home, Priority::Normal)
+        };
+        record.off_target.push(bedside_mission::OffTargetDrive {
+            place: "home".into(),
+            arrival: bedside_runtime::arrival::Arrival {
+                miss_mm: 4.0,
+                heading_miss_rad: 0.0,
+                unsettled_segments: 1,
+                within_tolerance: false,
+            },
+        });
+        let table = render(&[MissionReport {
+            record,
+            true_pose: None,
+            odometry_before_fix: Some(Pose::from_degrees(704.0, 700.0, 180.0)),
+        }]);
+        assert!(table.contains("   4.0 mm  +0.00°"), "{table}");
+        assert!(table.contains("after it  700.5"), "{table}");
+        assert!(
+            table.contains("drive to home ended off target: 4.0 mm"),
+            "{table}"
+        );
     }
 }

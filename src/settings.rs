@@ -141,8 +141,9 @@ impl BedsideConfig {
         let mut c = Checker::new();
         self.platform.check(&mut c);
         self.sampler.check(&mut c);
-        self.controller.check(&mut c);
-        self.navigation.check(&mut c);
+        self.controller
+            .check(&self.platform, self.sampler.period(), &mut c);
+        self.navigation.check(&self.platform, &mut c);
         self.watchdog.check(&mut c);
         self.room.check(&mut c);
         self.ranging.check(self.platform.body_radius_mm, &mut c);

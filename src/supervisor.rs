@@ -18,7 +18,6 @@ use bedside_runtime::actors::sampler::{
     LoopParts, SamplerChecks, SamplerConfig, SamplerHandle, sample_channel, spawn_sampler,
 };
 use bedside_runtime::actors::watchdog::{WatchdogConfig, WatchdogHandle, spawn_watchdog};
-use bedside_runtime::controller::ControllerParams;
 use bedside_runtime::joystick::JoystickMapper;
 use bedside_runtime::navigate::Navigator;
 use bedside_runtime::plausibility::{JumpLimit, StallMonitor};
@@ -158,7 +157,11 @@ impl Robot {
             period,
             overrun_limit: config.watchdog.overrun_limit_periods,
         };
-        let params = ControllerParams::new(&config.controller, &config.platform, period);
+        let params = config.controller.params(
+            &config.platform,
+            config.navigation.tolerance(&config.platform).position_mm,
+            period,
+        );
         // The motion stage is owned by the control loop, which calls it with each sample: sample
         // → step → command is one call chain, on one thread in the dedicated-thread loop.
         let (motion, motion_stage) = motion::motion(
@@ -206,7 +209,7 @@ impl Robot {
             geometry: config.platform.geometry(),
             motion: motion.clone(),
             odometer: odometer.clone(),
-            tolerance: config.navigation.tolerance(),
+            tolerance: config.navigation.tolerance(&config.platform),
         };
         let (relocaliser, task) =
             spawn_relocaliser(relocaliser_config(config), devices.range_finders, navigator);
@@ -230,7 +233,7 @@ impl Robot {
         };
         let queue = QueueConfig {
             geometry: config.platform.geometry(),
-            tolerance: config.navigation.tolerance(),
+            tolerance: config.navigation.tolerance(&config.platform),
             places: config.places.clone(),
             routes: config.routes.clone(),
             confirm_by: config.missions.confirm,

@@ -153,7 +153,7 @@ async fn run_case(case: Case) {
             geometry: config().platform.geometry(),
             motion: robot.motion.clone(),
             odometer: robot.odometer.clone(),
-            tolerance: config().navigation.tolerance(),
+            tolerance: config().navigation.tolerance(&config().platform),
         };
         let pose = robot.odometer.pose();
         let ahead = Goal {

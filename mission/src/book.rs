@@ -5,6 +5,7 @@
 //! pre-empted. The queue actor keeps the book and the store in step (store first).
 
 use crate::mission::{Mission, MissionId, MissionState, Priority};
+use bedside_runtime::arrival::Arrival;
 use bedside_runtime::pose::Pose;
 use serde::{Deserialize, Serialize};
 use std::time::{SystemTime, UNIX_EPOCH};
@@ -31,6 +32,23 @@ pub struct MissionRecord {
     pub commanded: Option<Pose>,
     #[serde(default)]
     pub odometry: Option<Pose>,
+    /// Drives that ended off target while `navigation.off_target = "warn"` let the mission go
+    /// on (with "fail", the first one fails it and is its reason).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub off_target: Vec<OffTargetDrive>,
+}
+
+/// A drive that ended off target: where to, and by how much.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OffTargetDrive {
+    pub place: String,
+    pub arrival: Arrival,
+}
+
+impl std::fmt::Display for OffTargetDrive {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "drive to {} ended off target: {}", self.place, self.arrival)
+    }
 }
 
 impl MissionRecord {
@@ -46,6 +64,7 @@ impl MissionRecord {
             finished_ms: None,
             commanded: None,
             odometry: None,
+            off_target: Vec::new(),
         }
     }
 

@@ -17,7 +17,7 @@ mod runner;
 pub mod settings;
 pub mod store;
 
-pub use book::MissionRecord;
+pub use book::{MissionRecord, OffTargetDrive};
 pub use mission::{Confirmation, Mission, MissionError, MissionId, MissionState, Priority, Target};
 pub use queue::{
     MissionEvent, MissionHandle, POSITION_UNKNOWN, QueueConfig, QueueLinks, QueueState, Restored,

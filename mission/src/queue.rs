@@ -73,6 +73,12 @@ pub enum MissionEvent {
         id: MissionId,
         event: MotionEvent,
     },
+    /// A drive of the active mission ended off target (`navigation.off_target` decides whether
+    /// the mission fails with it).
+    OffTarget {
+        id: MissionId,
+        drive: crate::book::OffTargetDrive,
+    },
     Finished(MissionRecord),
     Paused {
         reason: String,
@@ -706,6 +712,9 @@ impl QueueActor {
         let state = match result {
             Ok(outcome) => {
                 self.record_end(id, outcome.commanded);
+                if let Some(record) = self.book.get_mut(id) {
+                    record.off_target = outcome.off_target;
+                }
                 if is_home {
                     self.since_home = SinceHome {
                         missions: 0,

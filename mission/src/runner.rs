@@ -4,13 +4,15 @@
 //! The runner owns clones of the handles it needs, so the queue can drop it at any await point
 //! (a cancel): dropping abandons the motion actor's plan, which stops the robot.
 
+use crate::book::OffTargetDrive;
 use crate::mission::{Confirmation, MissionId, MissionState, MissionStep};
 use crate::queue::MissionEvent;
 use crate::routes::RouteMap;
 use crate::settings::ConfirmBy;
 use bedside_runtime::actors::motion::{MotionError, MotionEvent};
 use bedside_runtime::actors::relocaliser::{Prior, RelocaliserHandle};
-use bedside_runtime::navigate::Navigator;
+use bedside_runtime::arrival::OffTarget;
+use bedside_runtime::navigate::{DriveOutcome, Navigator};
 use bedside_runtime::planner::Goal;
 use bedside_runtime::pose::Pose;
 use std::sync::Arc;
@@ -30,10 +32,12 @@ pub(crate) enum RunFailure {
 }
 
 /// What a finished run reports.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub(crate) struct RunOutcome {
     /// The pose of the last drive step.
     pub commanded: Option<Pose>,
+    /// Drives that ended off target, let pass by `navigation.off_target = "warn"`.
+    pub off_target: Vec<OffTargetDrive>,
 }
 
 pub(crate) struct StepRunner {
@@ -56,6 +60,7 @@ pub(crate) struct StepRunner {
 impl StepRunner {
     pub async fn run(mut self, steps: Vec<MissionStep>) -> Result<RunOutcome, RunFailure> {
         let mut commanded = None;
+        let mut off_target = Vec::new();
         for (index, step) in steps.into_iter().enumerate() {
             let description = step.describe();
             self.progress.send_replace(MissionState::Active {
@@ -80,13 +85,29 @@ impl StepRunner {
                             via: route.via.clone(),
                         });
                     }
-                    self.drive(&route.goals).await.map_err(|e| match e {
+                    let outcome = self.drive(&route.goals).await.map_err(|e| match e {
                         MotionError::Halted => RunFailure::Halted {
                             during: format!("drive to {label}"),
                         },
                         e => RunFailure::Failed(format!("drive to {label}: {e}")),
                     })?;
                     commanded = Some(to);
+                    if let Some(arrival) = outcome.arrival
+                        && !arrival.within_tolerance
+                    {
+                        let miss = OffTargetDrive {
+                            place: label,
+                            arrival,
+                        };
+                        let _ = self.events.send(MissionEvent::OffTarget {
+                            id: self.id,
+                            drive: miss.clone(),
+                        });
+                        match self.navigator.tolerance.off_target {
+                            OffTarget::Fail => return Err(RunFailure::Failed(miss.to_string())),
+                            OffTarget::Warn => off_target.push(miss),
+                        }
+                    }
                 }
                 MissionStep::Confirm { what, .. } => self.confirmed(what).await,
                 MissionStep::Relocalise => {
@@ -99,7 +120,10 @@ impl StepRunner {
                 }
             }
         }
-        Ok(RunOutcome { commanded })
+        Ok(RunOutcome {
+            commanded,
+            off_target,
+        })
     }
 
     /// Waits until `what` is confirmed by a call, or the dwell has passed in dwell mode.
@@ -132,7 +156,7 @@ impl StepRunner {
 
     /// Drives to the goals, forwarding the segment events. The motion actor sends a plan's last
     /// event before its reply, so draining after the reply misses none.
-    async fn drive(&self, goals: &[Goal]) -> Result<(), MotionError> {
+    async fn drive(&self, goals: &[Goal]) -> Result<DriveOutcome, MotionError> {
         let mut segments = self.navigator.motion.subscribe_events();
         let execute = self.navigator.drive(goals);
         tokio::pin!(execute);
@@ -149,7 +173,7 @@ impl StepRunner {
         while let Ok(event) = segments.try_recv() {
             self.forward(event);
         }
-        result.map(|_| ())
+        result
     }
 
     fn forward(&self, event: MotionEvent) {

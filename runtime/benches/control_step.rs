@@ -3,7 +3,7 @@
 //!
 //! `cargo bench -p bedside-runtime --bench control_step`
 
-use bedside_runtime::controller::{ControllerMode, ControllerParams, SegmentController, Step};
+use bedside_runtime::controller::{ControllerMode, SegmentController, Step};
 use bedside_runtime::geometry::Geometry;
 use bedside_runtime::odometry::Odometry;
 use bedside_runtime::pose::Pose;
@@ -35,11 +35,11 @@ fn controller(mode: ControllerMode) -> ControllerSettings {
         max_speed_mm_s: 300.0,
         accel_mm_s2: 300.0,
         creep_speed_mm_s: 30.0,
-        correction_window_pulses: 2,
-        kp: 0.04,
-        ki_per_s: 0.1,
-        velocity_kp: 0.08,
-        velocity_ki_per_s: 4.0,
+        correction_window_mm: 4.0,
+        coupling_time_constant_ms: 100.0,
+        coupling_integral_time_ms: 400.0,
+        speed_loop_gain: 1.0,
+        speed_loop_integral_time_ms: 20.0,
         settle_ms: 150,
         correction_timeout_ms: 3000,
     }
@@ -56,7 +56,7 @@ const MODES: [ControllerMode; 3] = [
 #[divan::bench(args = MODES)]
 fn controller_step_and_odometry_update(bencher: Bencher, mode: ControllerMode) {
     let platform = platform();
-    let params = ControllerParams::new(&controller(mode), &platform, Duration::from_millis(50));
+    let params = controller(mode).params(&platform, 1.5, Duration::from_millis(50));
     let mut segment = SegmentController::new(params, WheelPair::splat(1_000_000_000));
     let geometry: Geometry = platform.geometry();
     let mut odometry = Odometry::new(geometry, Pose::new(0.0, 0.0, 0.0));

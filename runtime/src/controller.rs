@@ -11,17 +11,22 @@
 //! * the reference is the maximum allowed speed except during a trapezoidal acceleration and a
 //!   deceleration ramp that is computed from the pulses still to go;
 //! * near the TPC an *overshoot-correction* phase moves each wheel on its own, at creep speed and
-//!   without the speed controller, to exactly its TPC.
+//!   without the speed controller, to its TPC: exactly, on an encoder as coarse as the paper's;
+//!   within a terminal band of a few pulses on a fine one, where a pulse is far below what the
+//!   drive can position (the band is derived from the goal tolerance, see
+//!   `settings::ControllerSettings::params`).
 //!
 //! `independent` is the conventional controller the paper compares against: two per-wheel PI
 //! velocity loops on the same reference, neither knowing about the other.
+//!
+//! The gains here are per pulse and per sample, derived from the physical settings in the
+//! settings layer; this module knows nothing of configuration.
 //!
 //! Integrator state lives in a [`SegmentController`], made anew for every segment and dropped when
 //! a segment is aborted, so it restarts from zero and never winds up while a fault holds the
 //! motors.
 
 use crate::hal::DriveCommand;
-use crate::settings::{ControllerSettings, PlatformSettings};
 use crate::wheels::WheelPair;
 use serde::{Deserialize, Serialize};
 
@@ -42,6 +47,15 @@ const STUCK_AFTER_S: f64 = 0.05;
 
 /// Breakaway growth per second stuck, as a fraction of the creep command (0.25 per 50 ms sample).
 const BREAKAWAY_PER_S: f64 = 5.0;
+
+/// In overshoot correction a wheel moves at most this share of its remaining travel per sample
+/// (and never faster than creep speed): one pulse of the paper's platform at 50 ms is exactly its
+/// 30 mm/s creep, and on a fine encoder or near the target the wheel slows by itself instead of
+/// overshooting back and forth at creep until the correction times out.
+const APPROACH_SHARE_PER_SAMPLE: f64 = 0.75;
+
+/// Most samples the independent loop's speed window holds.
+pub const MAX_SPEED_WINDOW_SAMPLES: usize = 128;
 
 /// Samples covering at least `seconds` at `period_s` (at least one). The small tolerance keeps a
 /// duration that is a whole number of periods (50 ms / 50 ms) from rounding up to one more.
@@ -111,48 +125,27 @@ pub struct ControllerParams {
     pub full_command_speed_mm_s: f64,
     pub max_speed_mm_s: f64,
     pub accel_mm_s2: f64,
+    /// Highest overshoot-correction speed, and the end of the deceleration ramp.
     pub creep_speed_mm_s: f64,
     pub correction_window_pulses: u32,
-    /// Kp, drive fraction per pulse.
+    /// A wheel within this many pulses of its TPC is on target (0: exactly on it).
+    pub terminal_band_pulses: u32,
+    /// Kp, drive fraction per pulse of E.
     pub kp: f64,
-    /// The paper's Kc: drive fraction per pulse per sample (ki_per_s × T).
+    /// The paper's Kc: drive fraction per pulse of E per sample.
     pub kc: f64,
+    /// Independent mode: drive fraction per pulse of speed error over the speed window.
     pub velocity_kp: f64,
-    /// Per-sample velocity integral gain (velocity_ki_per_s × T).
+    /// Independent mode: drive fraction per pulse of position lag (the speed error's integral).
     pub velocity_ki: f64,
+    /// Independent mode: samples each wheel's speed is measured over (1 ..=
+    /// [`MAX_SPEED_WINDOW_SAMPLES`]).
+    pub speed_window_samples: u32,
     pub settle_samples: u32,
     pub correction_timeout_samples: u32,
 }
 
 impl ControllerParams {
-    pub fn new(
-        controller: &ControllerSettings,
-        platform: &PlatformSettings,
-        period: std::time::Duration,
-    ) -> Self {
-        let period_s = period.as_secs_f64();
-        Self {
-            mode: controller.mode,
-            period_s,
-            mm_per_pulse: platform.mm_per_pulse,
-            wheel_scale: WheelPair::new(platform.left_wheel_scale, platform.right_wheel_scale),
-            full_command_speed_mm_s: platform.full_command_speed_mm_s,
-            max_speed_mm_s: controller.max_speed_mm_s,
-            accel_mm_s2: controller.accel_mm_s2,
-            creep_speed_mm_s: controller.creep_speed_mm_s,
-            correction_window_pulses: controller.correction_window_pulses,
-            kp: controller.kp,
-            kc: controller.ki_per_s * period_s,
-            velocity_kp: controller.velocity_kp,
-            velocity_ki: controller.velocity_ki_per_s * period_s,
-            settle_samples: samples_covering(controller.settle_ms as f64 / 1000.0, period_s),
-            correction_timeout_samples: samples_covering(
-                controller.correction_timeout_ms as f64 / 1000.0,
-                period_s,
-            ),
-        }
-    }
-
     /// Ramp samples without a pulse on either wheel that make a stall (see
     /// [`STALL_PULSE_INTERVALS`]).
     fn stall_samples(&self) -> u32 {
@@ -173,6 +166,12 @@ impl ControllerParams {
 
     fn drive_fraction(&self, speed_mm_s: f64) -> f64 {
         speed_mm_s / self.full_command_speed_mm_s
+    }
+
+    /// The overshoot correction's speed for a wheel `to_go` pulses from its TPC (mm/s).
+    fn approach_speed_mm_s(&self, to_go: i64) -> f64 {
+        let remaining_mm = to_go.unsigned_abs() as f64 * self.mm_per_pulse;
+        (APPROACH_SHARE_PER_SAMPLE * remaining_mm / self.period_s).min(self.creep_speed_mm_s)
     }
 }
 
@@ -196,7 +195,8 @@ pub struct SegmentOutcome {
     pub tpc: WheelPair<i64>,
     /// Samples the segment took.
     pub samples: u32,
-    /// False if the correction phase timed out before both wheels sat on their TPC.
+    /// False if the correction phase timed out before both wheels sat on their TPC (within the
+    /// terminal band): the segment ended off target.
     pub settled: bool,
 }
 
@@ -229,6 +229,9 @@ pub struct SegmentController {
     error_sum: f64,
     /// Independent mode: Σ of each wheel's speed error, in pulses.
     velocity_error_sum: WheelPair<f64>,
+    /// Independent mode: the counts of the last samples (slot `k % len` holds sample k; sample 0
+    /// is the segment start), for the speed over the window.
+    recent_counts: [WheelPair<i64>; MAX_SPEED_WINDOW_SAMPLES],
     last_counts: WheelPair<i64>,
     /// Consecutive ramp samples in which neither wheel moved while the reference was not rising.
     stalled_samples: u32,
@@ -263,6 +266,7 @@ impl SegmentController {
             reference_mm_s: params.creep_speed_mm_s,
             error_sum: 0.0,
             velocity_error_sum: WheelPair::splat(0.0),
+            recent_counts: [WheelPair::splat(0); MAX_SPEED_WINDOW_SAMPLES],
             last_counts: WheelPair::splat(0),
             stalled_samples: 0,
             accelerating: true,
@@ -300,6 +304,12 @@ impl SegmentController {
     /// One sample: `counts` are the software counters N1, N2 (pulses since the segment began).
     pub fn step(&mut self, counts: WheelPair<i64>) -> Step {
         self.samples += 1;
+        let step = self.step_phases(counts);
+        self.recent_counts[self.samples as usize % MAX_SPEED_WINDOW_SAMPLES] = counts;
+        step
+    }
+
+    fn step_phases(&mut self, counts: WheelPair<i64>) -> Step {
         self.unchanged_samples = self.unchanged_samples.zip_with(
             counts.zip_with(self.last_counts, |n, last| n == last),
             |u, same| {
@@ -383,17 +393,27 @@ impl SegmentController {
                 }
             }
             ControllerMode::Independent => {
+                // Speed in pulses per sample over the window (or since the start, if shorter).
+                let window = (p.speed_window_samples.clamp(1, MAX_SPEED_WINDOW_SAMPLES as u32))
+                    .min(self.samples);
+                let then = self.recent_counts
+                    [(self.samples - window) as usize % MAX_SPEED_WINDOW_SAMPLES]
+                    .zip_with(self.direction, |n, d| n as f64 * d);
+                let speed = progress.zip_with(then, |now, before| (now - before) / window as f64);
                 let reference_pulses = self.reference_mm_s * p.period_s / p.mm_per_pulse;
+                let error = speed.map(|v| reference_pulses - v);
+                // Σ over samples of (reference − speed) per sample: the position lag in pulses.
                 let last_progress = self
                     .last_counts
                     .zip_with(self.direction, |n, d| n as f64 * d);
-                let speed = progress.zip_with(last_progress, |now, before| now - before);
-                let error = speed.map(|v| reference_pulses - v);
-                self.velocity_error_sum = self.velocity_error_sum.zip_with(error, |s, e| s + e);
+                let step_error = progress
+                    .zip_with(last_progress, |now, before| reference_pulses - (now - before));
+                self.velocity_error_sum = self.velocity_error_sum.zip_with(step_error, |s, e| s + e);
+                let window_error = error.map(|e| e * window as f64);
                 let sums = self.velocity_error_sum;
                 WheelPair::new(
-                    reference + p.velocity_kp * error.left + p.velocity_ki * sums.left,
-                    reference + p.velocity_kp * error.right + p.velocity_ki * sums.right,
+                    reference + p.velocity_kp * window_error.left + p.velocity_ki * sums.left,
+                    reference + p.velocity_kp * window_error.right + p.velocity_ki * sums.right,
                 )
             }
         };
@@ -406,16 +426,18 @@ impl SegmentController {
         let creep = self.p.drive_fraction(self.p.creep_speed_mm_s);
         let ceiling = self.p.drive_fraction(self.p.max_speed_mm_s);
         let step = creep * self.breakaway_step;
+        let band = i64::from(self.p.terminal_band_pulses);
+        let to_go = self.tpc.since(counts);
+        let on = to_go.map(|d| d.abs() <= band);
         for wheel in crate::wheels::Wheel::BOTH {
-            let (n, t) = (*counts.get(wheel), *self.tpc.get(wheel));
             let boost = self.breakaway.get_mut(wheel);
-            if n == t {
+            if *on.get(wheel) {
                 *boost = 0.0;
             } else if *self.unchanged_samples.get(wheel) >= self.stuck_samples {
                 *boost = (*boost + step).min(ceiling - creep);
             }
         }
-        let on_target = counts == self.tpc;
+        let on_target = on.left && on.right;
         let still = counts == self.last_counts;
         self.settled_samples = if on_target && still {
             self.settled_samples + 1
@@ -429,9 +451,14 @@ impl SegmentController {
         if self.correction_samples > self.p.correction_timeout_samples {
             return Step::Finished(self.outcome(counts, false));
         }
-        let to_go = self.tpc.since(counts);
+        let p = self.p;
         Step::Drive(to_go.zip_with(self.breakaway, |d, boost| {
-            DriveCommand::new((creep + boost) * d.signum() as f64)
+            if d.abs() <= band {
+                DriveCommand::STOP
+            } else {
+                let speed = p.drive_fraction(p.approach_speed_mm_s(d));
+                DriveCommand::new((speed + boost) * d.signum() as f64)
+            }
         }))
     }
 
@@ -505,10 +532,12 @@ pub(crate) mod tests {
             accel_mm_s2: 300.0,
             creep_speed_mm_s: 30.0,
             correction_window_pulses: 2,
+            terminal_band_pulses: 0,
             kp: 0.01,
             kc: 0.004,
             velocity_kp: 0.01,
             velocity_ki: 0.01,
+            speed_window_samples: 1,
             settle_samples: 2,
             correction_timeout_samples: 60,
         }

@@ -12,6 +12,7 @@
 //! Configuration sections that belong to the core are in [`settings`].
 
 pub mod actors;
+pub mod arrival;
 pub mod controller;
 pub mod geometry;
 pub mod hal;

@@ -8,27 +8,20 @@
 
 use crate::actors::motion::{MotionError, MotionHandle, PlanOutcome};
 use crate::actors::odometer::OdometerHandle;
+pub use crate::arrival::Tolerance;
+use crate::arrival::{Arrival, misses};
 use crate::geometry::Geometry;
-use crate::planner::{self, Goal};
-use crate::pose::wrap_angle;
-
-/// When a goal counts as reached.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Tolerance {
-    /// Largest position miss (odometry) that is left alone.
-    pub position_mm: f64,
-    /// Largest heading miss left alone.
-    pub heading_rad: f64,
-    /// Correction moves tried at the end at most.
-    pub max_corrections: u32,
-}
+use crate::planner::{self, Goal, PlanOptions};
 
 /// What a drive did.
-#[derive(Debug, Clone, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct DriveOutcome {
     /// Every plan executed, goal legs first, then correction moves.
     pub plans: Vec<PlanOutcome>,
     pub corrections: u32,
+    /// How the drive ended against its last goal, after the correction moves: whether it is
+    /// done *within tolerance* (the caller applies [`Tolerance::off_target`]).
+    pub arrival: Option<Arrival>,
 }
 
 /// Drives through goals with the motion actor, reading the pose from the odometer.
@@ -42,38 +35,54 @@ pub struct Navigator {
 
 impl Navigator {
     /// Drives to each goal in turn. Fails with the first motion error (a fault, a halt).
+    ///
+    /// Route legs are driven forwards (the robot arrives at each waypoint facing along its leg);
+    /// correction moves may back up, so a small miss behind the robot is a short reverse, not a
+    /// half turn there and back. The last correction move's segments decide whether the drive
+    /// settled: one that timed out earlier was made good by the moves after it.
     pub async fn drive(&self, goals: &[Goal]) -> Result<DriveOutcome, MotionError> {
-        let mut outcome = DriveOutcome::default();
+        let mut outcome = DriveOutcome {
+            plans: Vec::new(),
+            corrections: 0,
+            arrival: None,
+        };
         for goal in goals {
-            outcome.plans.push(self.leg(goal).await?);
+            outcome.plans.push(self.leg(goal, PlanOptions::default()).await?);
         }
         let Some(last) = goals.last() else {
             return Ok(outcome);
         };
-        while outcome.corrections < self.tolerance.max_corrections && self.missed(last) {
+        let correction = PlanOptions {
+            reverse_where_shorter: true,
+            ..PlanOptions::default()
+        };
+        while outcome.corrections < self.tolerance.max_corrections
+            && misses(&self.odometer.pose(), last, &self.tolerance)
+        {
             outcome.corrections += 1;
             tracing::debug!(pose = %self.odometer.pose(), "correction move");
-            outcome.plans.push(self.leg(last).await?);
+            outcome.plans.push(self.leg(last, correction).await?);
         }
+        let unsettled = outcome.plans.last().map_or(0, |plan| {
+            plan.segments.iter().filter(|s| !s.settled).count() as u32
+        });
+        outcome.arrival = Some(Arrival::judge(
+            &self.odometer.pose(),
+            last,
+            unsettled,
+            &self.tolerance,
+        ));
         Ok(outcome)
     }
 
-    async fn leg(&self, goal: &Goal) -> Result<PlanOutcome, MotionError> {
-        let plan = planner::plan(
+    async fn leg(&self, goal: &Goal, options: PlanOptions) -> Result<PlanOutcome, MotionError> {
+        let plan = planner::plan_with(
             &self.geometry,
+            options,
             self.odometer.pose(),
             std::slice::from_ref(goal),
         )
         .map_err(|e| MotionError::Plan(e.to_string()))?;
         self.motion.execute(plan).await
-    }
-
-    fn missed(&self, goal: &Goal) -> bool {
-        let pose = self.odometer.pose();
-        let miss = (pose.x_mm - goal.x_mm).hypot(pose.y_mm - goal.y_mm);
-        let heading_miss = goal
-            .heading_rad
-            .map_or(0.0, |h| wrap_angle(pose.heading_rad - h).abs());
-        miss > self.tolerance.position_mm || heading_miss > self.tolerance.heading_rad
     }
 }

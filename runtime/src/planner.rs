@@ -19,6 +19,7 @@ use crate::pose::{Pose, wrap_angle};
 use crate::wheels::WheelPair;
 use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
 
 /// Where a plan should end a leg. Without a heading, the robot arrives facing along the leg
 /// (no final turn), which is what intermediate waypoints of a route want.
@@ -44,7 +45,8 @@ impl From<Pose> for Goal {
 pub enum SegmentKind {
     /// Rotation on the spot about the centre point (positive: counter-clockwise), as quantised.
     Rotate { angle_rad: f64 },
-    /// Straight line (forward), as quantised.
+    /// Straight line, as quantised: forward, or backward when negative (correction moves back
+    /// up rather than turn round for a miss behind the robot).
     Straight { distance_mm: f64 },
 }
 
@@ -52,6 +54,9 @@ impl std::fmt::Display for SegmentKind {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             SegmentKind::Rotate { angle_rad } => write!(f, "turn {:+.2}°", angle_rad.to_degrees()),
+            SegmentKind::Straight { distance_mm } if *distance_mm < 0.0 => {
+                write!(f, "reverse {:.0} mm", -distance_mm)
+            }
             SegmentKind::Straight { distance_mm } => write!(f, "drive {distance_mm:.0} mm"),
         }
     }
@@ -124,12 +129,18 @@ pub struct PlanOptions {
     /// Let a rotation's wheels differ by a pulse (see [`plan`]); false rounds each wheel's
     /// count on its own, the paper's equal-TPC scheme.
     pub split_rotations: bool,
+    /// Drive a leg backwards when that turns less in all (θ1 and θ2 together): a goal a few
+    /// millimetres behind is a short reverse instead of a half turn, a drive and a half turn
+    /// back. Off for route legs, which the robot drives facing along (its bumpers and range
+    /// finders look ahead), and for the paper's scheme.
+    pub reverse_where_shorter: bool,
 }
 
 impl Default for PlanOptions {
     fn default() -> Self {
         Self {
             split_rotations: true,
+            reverse_where_shorter: false,
         }
     }
 }
@@ -150,6 +161,7 @@ pub fn plan_with(
         pose: start,
         target: WheelPair::splat(0),
         segments: Vec::new(),
+        backwards: false,
     };
     for goal in goals {
         let x = finite("goal x", goal.x_mm)?;
@@ -162,7 +174,15 @@ pub fn plan_with(
 
         let offset = point - builder.pose.position();
         if geometry.pulses_for_mm(offset.norm()).round() as i64 > 0 {
-            let phi = offset.y.atan2(offset.x);
+            let forward = offset.y.atan2(offset.x);
+            builder.backwards = options.reverse_where_shorter
+                && turning(&builder.pose, forward + PI, heading)
+                    < turning(&builder.pose, forward, heading);
+            let phi = if builder.backwards {
+                wrap_angle(forward + PI)
+            } else {
+                forward
+            };
             builder.rotate(
                 wrap_angle(phi - builder.pose.heading_rad),
                 Aim::Toward(point),
@@ -177,6 +197,11 @@ pub fn plan_with(
         start,
         segments: builder.segments,
     })
+}
+
+/// How much a leg driven facing `phi` turns in all: to face it, and from it to `heading`.
+fn turning(from: &Pose, phi: f64, heading: Option<f64>) -> f64 {
+    wrap_angle(phi - from.heading_rad).abs() + heading.map_or(0.0, |h| wrap_angle(h - phi).abs())
 }
 
 /// What a rotation is for, to choose its pulse split.
@@ -195,6 +220,8 @@ struct Builder<'g> {
     pose: Pose,
     target: WheelPair<i64>,
     segments: Vec<Segment>,
+    /// The current leg is driven backwards.
+    backwards: bool,
 }
 
 impl Builder<'_> {
@@ -205,12 +232,17 @@ impl Builder<'_> {
     }
 
     /// Whole pulses per wheel of a straight leg from `from` that gets closest to `point`:
-    /// the projection of the offset on the heading.
+    /// the projection of the offset on the heading (never against the leg's direction).
     fn straight_pulses(&self, from: &Pose, point: Point2<f64>) -> WheelPair<i64> {
         let offset = point - from.position();
         let along = offset.x * from.heading_rad.cos() + offset.y * from.heading_rad.sin();
+        let along = if self.backwards {
+            along.min(0.0)
+        } else {
+            along.max(0.0)
+        };
         self.geometry
-            .wheel_pulses_for_travel(WheelPair::splat(along.max(0.0)))
+            .wheel_pulses_for_travel(WheelPair::splat(along))
             .map(|p| p.round() as i64)
     }
 
@@ -285,7 +317,7 @@ impl Builder<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::f64::consts::{FRAC_PI_2, PI};
+    use std::f64::consts::FRAC_PI_2;
 
     const G: Geometry = Geometry::PAPER;
 
@@ -435,7 +467,10 @@ mod tests {
             let miss = |split_rotations| {
                 let p = plan_with(
                     &G,
-                    PlanOptions { split_rotations },
+                    PlanOptions {
+                        split_rotations,
+                        ..PlanOptions::default()
+                    },
                     Pose::default(),
                     &[goal],
                 )
@@ -480,6 +515,75 @@ mod tests {
         assert!(e_cum.heading_rad.abs() <= G.heading_per_opposite_pulse_pair() / 2.0 + 1e-12);
         assert!(e_naive.distance_mm > 20.0, "naive: {e_naive:?}");
         assert!(e_cum.distance_mm < e_naive.distance_mm / 2.0);
+    }
+
+    /// A correction 2 mm behind the robot, keeping its heading: a 2 mm reverse, no turn at all
+    /// (forwards it would be a half turn, 2 mm and a half turn back).
+    #[test]
+    fn a_small_miss_behind_is_a_short_reverse() {
+        let start = Pose::from_degrees(1000.0, 1000.0, 30.0);
+        let behind = Pose::from_degrees(
+            1000.0 - 2.0 * 30f64.to_radians().cos(),
+            1000.0 - 2.0 * 30f64.to_radians().sin(),
+            30.0,
+        );
+        let reversing = PlanOptions {
+            reverse_where_shorter: true,
+            ..PlanOptions::default()
+        };
+        let p = plan_with(&G, reversing, start, &[behind.into()]).unwrap();
+        assert_eq!(
+            kinds(&p),
+            vec![SegmentKind::Straight { distance_mm: -2.0 }],
+            "{p:?}"
+        );
+        assert_eq!(p.segments[0].delta, WheelPair::splat(-1));
+        assert_eq!(p.segments[0].kind.to_string(), "reverse 2 mm");
+        assert!(behind.error_of(&p.end_pose()).distance_mm < 1e-9);
+        // The forward-only planner turns round for it.
+        let forward = plan(&G, start, &[behind.into()]).unwrap();
+        assert_eq!(forward.segments.len(), 3);
+        let turned: f64 = forward
+            .segments
+            .iter()
+            .filter_map(|s| match s.kind {
+                SegmentKind::Rotate { angle_rad } => Some(angle_rad.abs()),
+                SegmentKind::Straight { .. } => None,
+            })
+            .sum();
+        assert!(turned > 6.0, "{turned}");
+    }
+
+    /// Reversing is taken only where it turns less: a goal ahead, or behind but needing to face
+    /// away from the robot, is still driven forwards.
+    #[test]
+    fn reverse_only_where_it_turns_less() {
+        let reversing = PlanOptions {
+            reverse_where_shorter: true,
+            ..PlanOptions::default()
+        };
+        let start = Pose::from_degrees(0.0, 0.0, 0.0);
+        for goal in [
+            Pose::from_degrees(1000.0, 100.0, 0.0),
+            Pose::from_degrees(-1000.0, 0.0, 180.0),
+        ] {
+            let p = plan_with(&G, reversing, start, &[goal.into()]).unwrap();
+            assert_eq!(p, plan(&G, start, &[goal.into()]).unwrap(), "{goal}");
+        }
+        // Behind and keeping the heading: backwards, and on target.
+        let goal = Pose::from_degrees(-1000.0, -50.0, 0.0);
+        let p = plan_with(&G, reversing, start, &[goal.into()]).unwrap();
+        let straight = p
+            .segments
+            .iter()
+            .find_map(|s| match s.kind {
+                SegmentKind::Straight { distance_mm } => Some(distance_mm),
+                SegmentKind::Rotate { .. } => None,
+            })
+            .unwrap();
+        assert!(straight < -990.0, "{p:?}");
+        let e = goal.error_of(&p.end_pose());
+        assert!(e.distance_mm < 2.0 && e.heading_rad.abs() < 0.004, "{e:?}");
     }
 
     fn replay(start: Pose, deltas: impl Iterator<Item = WheelPair<i64>>) -> Pose {

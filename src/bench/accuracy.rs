@@ -465,13 +465,12 @@ pub fn run(options: Options, tick: &dyn Fn(&str)) -> Result<Report, ScenarioErro
             "one plan, equal rotation counts",
             Strategy::OnePlan(PlanOptions {
                 split_rotations: false,
+                ..PlanOptions::default()
             }),
         ),
         (
             "one plan, split rotations",
-            Strategy::OnePlan(PlanOptions {
-                split_rotations: true,
-            }),
+            Strategy::OnePlan(PlanOptions::default()),
         ),
         (
             "goal by goal from odometry",

@@ -50,6 +50,7 @@ impl Strategy {
     /// The controller on its own: one plan, no correction.
     pub const CONTROLLER_ONLY: Strategy = Strategy::OnePlan(PlanOptions {
         split_rotations: true,
+        reverse_where_shorter: false,
     });
 }
 
@@ -123,7 +124,7 @@ async fn drive(
     let robot = Robot::start(config, opened.devices)
         .await
         .map_err(|e| ScenarioError::Start(e.to_string()))?;
-    let mut tolerance = config.navigation.tolerance();
+    let mut tolerance = config.navigation.tolerance(&config.platform);
     let navigator = Navigator {
         geometry: config.platform.geometry(),
         motion: robot.motion.clone(),

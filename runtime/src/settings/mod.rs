@@ -5,12 +5,17 @@
 //! and composes the sections. Validation never stops at the first problem: it collects every
 //! [`Invalid`] so that a user fixes a file in one go.
 
-use crate::controller::ControllerMode;
 use crate::geometry::Geometry;
 use crate::pose::Pose;
 use crate::timing::LoopKind;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
+
+mod controller;
+mod navigation;
+
+pub use controller::ControllerSettings;
+pub use navigation::{NavigationSettings, OffTarget};
 
 /// One invalid configuration value: the key, what it was, what is allowed.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -246,130 +251,6 @@ impl SamplerSettings {
             if self.wake_ahead_us != 0 {
                 c.invalid("sampler.wake_ahead_us", self.wake_ahead_us, only_dedicated);
             }
-        }
-    }
-}
-
-/// `[controller]`: the motion controller and its speed profile.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ControllerSettings {
-    pub mode: ControllerMode,
-    /// Maximum allowed wheel speed (the paper runs both motors at it except while ramping).
-    pub max_speed_mm_s: f64,
-    /// Acceleration and deceleration of the trapezoidal ramp.
-    pub accel_mm_s2: f64,
-    /// Lowest speed of the deceleration ramp and the speed of the overshoot-correction phase.
-    pub creep_speed_mm_s: f64,
-    /// Remaining pulses (mean of both wheels) at which the overshoot-correction phase takes over.
-    pub correction_window_pulses: u32,
-    /// Cross-coupling proportional gain Kp: drive fraction per pulse of E.
-    pub kp: f64,
-    /// Cross-coupling integral gain, per second: the paper's Kc is `ki_per_s × period`.
-    pub ki_per_s: f64,
-    /// Independent mode: per-wheel velocity loop proportional gain, drive fraction per (pulse per
-    /// sample) of speed error.
-    pub velocity_kp: f64,
-    /// Independent mode: per-wheel velocity loop integral gain, per second.
-    pub velocity_ki_per_s: f64,
-    /// How long both wheels must sit still, exactly on their TPC, for a segment to end (rounded
-    /// up to whole samples). A time, not a sample count, so that "still" means the same at a
-    /// 1 ms period as at the paper's 50 ms.
-    pub settle_ms: u64,
-    /// Longest the overshoot-correction phase may take before the segment ends with a residual.
-    pub correction_timeout_ms: u64,
-}
-
-impl ControllerSettings {
-    pub fn check(&self, c: &mut Checker) {
-        c.positive(
-            "controller.max_speed_mm_s",
-            self.max_speed_mm_s,
-            "millimetres per second",
-        );
-        c.positive(
-            "controller.accel_mm_s2",
-            self.accel_mm_s2,
-            "millimetres per second squared",
-        );
-        c.positive(
-            "controller.creep_speed_mm_s",
-            self.creep_speed_mm_s,
-            "millimetres per second",
-        );
-        if self.creep_speed_mm_s > self.max_speed_mm_s {
-            c.invalid(
-                "controller.creep_speed_mm_s",
-                self.creep_speed_mm_s,
-                format!(
-                    "at most controller.max_speed_mm_s ({})",
-                    self.max_speed_mm_s
-                ),
-            );
-        }
-        c.non_negative("controller.kp", self.kp, "drive fraction per pulse");
-        c.non_negative(
-            "controller.ki_per_s",
-            self.ki_per_s,
-            "drive fraction per pulse-second",
-        );
-        c.non_negative(
-            "controller.velocity_kp",
-            self.velocity_kp,
-            "drive fraction per pulse",
-        );
-        c.non_negative(
-            "controller.velocity_ki_per_s",
-            self.velocity_ki_per_s,
-            "drive fraction per pulse-second",
-        );
-        if self.settle_ms == 0 {
-            c.invalid("controller.settle_ms", 0, "at least 1 millisecond");
-        }
-        if self.correction_timeout_ms == 0 {
-            c.invalid(
-                "controller.correction_timeout_ms",
-                0,
-                "at least 1 millisecond",
-            );
-        }
-    }
-}
-
-/// `[navigation]`: when a drive counts as arrived.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct NavigationSettings {
-    /// A final position miss (odometry) beyond this gets a correction move.
-    pub goal_tolerance_mm: f64,
-    /// A final heading miss beyond this gets a correction move.
-    pub goal_tolerance_deg: f64,
-    /// Correction moves at most per drive (0: none).
-    pub max_corrections: u32,
-}
-
-impl NavigationSettings {
-    pub fn tolerance(&self) -> crate::navigate::Tolerance {
-        crate::navigate::Tolerance {
-            position_mm: self.goal_tolerance_mm,
-            heading_rad: self.goal_tolerance_deg.to_radians(),
-            max_corrections: self.max_corrections,
-        }
-    }
-
-    pub fn check(&self, c: &mut Checker) {
-        c.positive(
-            "navigation.goal_tolerance_mm",
-            self.goal_tolerance_mm,
-            "millimetres",
-        );
-        c.positive(
-            "navigation.goal_tolerance_deg",
-            self.goal_tolerance_deg,
-            "degrees",
-        );
-        if self.max_corrections > 5 {
-            c.invalid("navigation.max_corrections", self.max_corrections, "0 to 5");
         }
     }
 }
@@ -825,6 +706,24 @@ pub fn check_places(places: &Places, room: &RoomSettings, body_radius_mm: f64, c
                     room.width_mm, room.depth_mm
                 ),
             );
+        }
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::PlatformSettings;
+
+    /// `config/default.toml`'s `[platform]`: the paper's.
+    pub(crate) fn paper_platform() -> PlatformSettings {
+        PlatformSettings {
+            wheel_base_mm: 600.0,
+            wheel_diameter_mm: 114.0,
+            mm_per_pulse: 2.0,
+            full_command_speed_mm_s: 500.0,
+            body_radius_mm: 380.0,
+            left_wheel_scale: 1.0,
+            right_wheel_scale: 1.0,
         }
     }
 }
