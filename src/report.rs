@@ -158,7 +158,7 @@ mod tests {
             odometry_before_fix: Some(Pose::from_degrees(704.0, 700.0, 180.0)),
         }]);
         assert!(table.contains("   4.0 mm  +0.00°"), "{table}");
-        assert!(table.contains("after it  700.5"), "{table}");
+        assert!(table.contains("after it 700.5"), "{table}");
         assert!(
             table.contains("drive to home ended off target: 4.0 mm"),
             "{table}"

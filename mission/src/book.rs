@@ -47,7 +47,11 @@ pub struct OffTargetDrive {
 
 impl std::fmt::Display for OffTargetDrive {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "drive to {} ended off target: {}", self.place, self.arrival)
+        write!(
+            f,
+            "drive to {} ended off target: {}",
+            self.place, self.arrival
+        )
     }
 }
 

@@ -119,7 +119,10 @@ mod tests {
         let turned = Arrival::judge(&Pose::new(1000.0, 500.0, 0.51), &goal(), 0, &TOLERANCE);
         let unsettled = Arrival::judge(&Pose::new(1000.0, 500.0, 0.5), &goal(), 1, &TOLERANCE);
         assert!(!far.within_tolerance && !turned.within_tolerance && !unsettled.within_tolerance);
-        assert!(unsettled.to_string().contains("1 segment(s)"), "{unsettled}");
+        assert!(
+            unsettled.to_string().contains("1 segment(s)"),
+            "{unsettled}"
+        );
         let nan = Arrival::judge(&Pose::new(f64::NAN, 500.0, 0.5), &goal(), 0, &TOLERANCE);
         assert!(!nan.within_tolerance);
     }

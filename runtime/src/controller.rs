@@ -394,8 +394,10 @@ impl SegmentController {
             }
             ControllerMode::Independent => {
                 // Speed in pulses per sample over the window (or since the start, if shorter).
-                let window = (p.speed_window_samples.clamp(1, MAX_SPEED_WINDOW_SAMPLES as u32))
-                    .min(self.samples);
+                let window = (p
+                    .speed_window_samples
+                    .clamp(1, MAX_SPEED_WINDOW_SAMPLES as u32))
+                .min(self.samples);
                 let then = self.recent_counts
                     [(self.samples - window) as usize % MAX_SPEED_WINDOW_SAMPLES]
                     .zip_with(self.direction, |n, d| n as f64 * d);
@@ -406,9 +408,11 @@ impl SegmentController {
                 let last_progress = self
                     .last_counts
                     .zip_with(self.direction, |n, d| n as f64 * d);
-                let step_error = progress
-                    .zip_with(last_progress, |now, before| reference_pulses - (now - before));
-                self.velocity_error_sum = self.velocity_error_sum.zip_with(step_error, |s, e| s + e);
+                let step_error = progress.zip_with(last_progress, |now, before| {
+                    reference_pulses - (now - before)
+                });
+                self.velocity_error_sum =
+                    self.velocity_error_sum.zip_with(step_error, |s, e| s + e);
                 let window_error = error.map(|e| e * window as f64);
                 let sums = self.velocity_error_sum;
                 WheelPair::new(

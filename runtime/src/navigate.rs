@@ -47,7 +47,9 @@ impl Navigator {
             arrival: None,
         };
         for goal in goals {
-            outcome.plans.push(self.leg(goal, PlanOptions::default()).await?);
+            outcome
+                .plans
+                .push(self.leg(goal, PlanOptions::default()).await?);
         }
         let Some(last) = goals.last() else {
             return Ok(outcome);

@@ -233,7 +233,7 @@ impl SimSettings {
             slip: None,
             ranging: SimRangingSettings::default(),
             faults: Vec::new(),
-            seed: 1,
+            seed: 0,
         }
     }
 

@@ -329,7 +329,11 @@ mod tests {
         }
     }
 
-    fn keys(settings: &ControllerSettings, platform: &PlatformSettings, period_ms: u64) -> Vec<String> {
+    fn keys(
+        settings: &ControllerSettings,
+        platform: &PlatformSettings,
+        period_ms: u64,
+    ) -> Vec<String> {
         let mut c = Checker::new();
         settings.check(platform, Duration::from_millis(period_ms), &mut c);
         c.issues().iter().map(|i| i.key.clone()).collect()
@@ -361,9 +365,8 @@ mod tests {
         };
         let p = defaults().params(&fine, 1.5, Duration::from_millis(50));
         assert!((p.kp - 0.002).abs() < 1e-12);
-        let loop_gain = |p: &ControllerParams| {
-            p.kp * p.full_command_speed_mm_s * p.period_s / p.mm_per_pulse
-        };
+        let loop_gain =
+            |p: &ControllerParams| p.kp * p.full_command_speed_mm_s * p.period_s / p.mm_per_pulse;
         assert!((loop_gain(&p) - 0.5).abs() < 1e-9);
         assert_eq!(p.correction_window_pulses, 40);
         assert_eq!(p.terminal_band_pulses, 3);
@@ -415,7 +418,11 @@ mod tests {
         defaults().check(&paper_platform(), Duration::from_millis(100), &mut c);
         assert_eq!(c.issues().len(), 1, "{:?}", c.issues());
         assert_eq!(c.issues()[0].key, "controller.coupling_time_constant_ms");
-        assert!(c.issues()[0].allowed.contains("at least 200 ms"), "{}", c.issues()[0]);
+        assert!(
+            c.issues()[0].allowed.contains("at least 200 ms"),
+            "{}",
+            c.issues()[0]
+        );
         assert!(c.issues()[0].allowed.contains("1.00"), "{}", c.issues()[0]);
 
         // A 5 mm encoder with a stiff coupling: one pulse is most of the cruise command.
@@ -428,7 +435,10 @@ mod tests {
             coupling_integral_time_ms: 200.0,
             ..defaults()
         };
-        assert_eq!(keys(&stiff, &coarse, 10), ["controller.coupling_time_constant_ms"]);
+        assert_eq!(
+            keys(&stiff, &coarse, 10),
+            ["controller.coupling_time_constant_ms"]
+        );
 
         let eager = ControllerSettings {
             coupling_integral_time_ms: 150.0,

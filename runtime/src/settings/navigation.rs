@@ -156,7 +156,10 @@ mod tests {
         let keys: Vec<&str> = c.issues().iter().map(|i| i.key.as_str()).collect();
         assert_eq!(
             keys,
-            ["navigation.goal_tolerance_mm", "navigation.goal_tolerance_deg"]
+            [
+                "navigation.goal_tolerance_mm",
+                "navigation.goal_tolerance_deg"
+            ]
         );
         assert!(c.issues()[0].allowed.contains("2.5 mm"), "{:?}", c.issues());
         // The same values are fine on the paper's 2 mm pulses.
