@@ -8,17 +8,28 @@
 //! against the disturbances they were designed for.
 //!
 //! * [`settings`]: the `[sim]` config section and its validation;
+//! * the non-systematic error sources, off unless configured, each seeded from `sim.seed`:
+//!   [`traction`] slip, [`floor`] bumps, [`tyre`] contact-patch wander, gear [`backlash`], motor
+//!   [`spread`], [`encoder`] edge jitter and [`stribeck`] friction;
 //! * [`SimWorld`]: the pure physics, stepped explicitly;
 //! * [`Simulator`]: the world as [`bedside_runtime::hal`] devices on tokio time.
 
+pub mod backlash;
 mod contact;
 mod devices;
+pub mod encoder;
 pub mod faults;
+pub mod floor;
 mod motor;
 mod ranging;
 pub mod settings;
+pub mod spread;
+mod streams;
+pub mod stribeck;
 #[cfg(test)]
 mod testing;
+pub mod traction;
+pub mod tyre;
 mod world;
 
 pub use contact::SECTORS as BUMPER_SECTORS;

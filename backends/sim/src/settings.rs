@@ -45,9 +45,31 @@ pub struct SimSettings {
     pub faults: Vec<crate::faults::ScheduledFault>,
     /// Master seed of the simulator's non-systematic error sources (the floor, the tyres, the
     /// encoders' edges): one run is one draw of them, and the accuracy bench's Monte Carlo runs
-    /// differ only in this seed. The range finders and `slip` keep their own seeds.
-    #[serde(default)]
+    /// differ only in this seed. The range finders and `slip` keep their own seeds. Omitted: 1,
+    /// as in [`SimSettings::paper`].
+    #[serde(default = "default_seed")]
     pub seed: u64,
+    /// The non-systematic error sources, each off unless its table is given, each drawing from
+    /// its own stream of `seed` (`docs/simulator-errors.md`; `config/sim-realistic.toml` turns
+    /// them all on).
+    #[serde(default)]
+    pub traction: Option<crate::traction::TractionSettings>,
+    #[serde(default)]
+    pub floor: Option<crate::floor::FloorSettings>,
+    #[serde(default)]
+    pub tyre: Option<crate::tyre::TyreSettings>,
+    #[serde(default)]
+    pub backlash: Option<crate::backlash::BacklashSettings>,
+    #[serde(default)]
+    pub motor_spread: Option<crate::spread::MotorSpreadSettings>,
+    #[serde(default)]
+    pub encoder: Option<crate::encoder::EncoderSettings>,
+    #[serde(default)]
+    pub stribeck: Option<crate::stribeck::StribeckSettings>,
+}
+
+fn default_seed() -> u64 {
+    1
 }
 
 /// `[sim.ranging]`: how the simulated ultrasonic sensors err.
@@ -234,6 +256,13 @@ impl SimSettings {
             ranging: SimRangingSettings::default(),
             faults: Vec::new(),
             seed: 1,
+            traction: None,
+            floor: None,
+            tyre: None,
+            backlash: None,
+            motor_spread: None,
+            encoder: None,
+            stribeck: None,
         }
     }
 
@@ -303,6 +332,31 @@ impl SimSettings {
         }
         if let Some(slip) = &self.slip {
             c.within("sim.slip.stddev", slip.stddev, 0.0, 0.5, "(a fraction)");
+        }
+        self.check_error_sources(c);
+    }
+
+    fn check_error_sources(&self, c: &mut Checker) {
+        if let Some(s) = &self.traction {
+            s.check(c);
+        }
+        if let Some(s) = &self.floor {
+            s.check(c);
+        }
+        if let Some(s) = &self.tyre {
+            s.check(c);
+        }
+        if let Some(s) = &self.backlash {
+            s.check(c);
+        }
+        if let Some(s) = &self.motor_spread {
+            s.check(c);
+        }
+        if let Some(s) = &self.encoder {
+            s.check(c);
+        }
+        if let Some(s) = &self.stribeck {
+            s.check(c);
         }
     }
 

@@ -4,10 +4,23 @@
 //! Mechanical errors are injected the way the paper describes them: the encoders count wheel
 //! *angle* at the nominal millimetres per pulse, while the ground travel is that angle times the
 //! *true* radius, and the heading changes with the *true* wheel base.
+//!
+//! The non-systematic error sources (each `None` unless configured) enter one sub-step in the
+//! order a real drive train has them: speed-dependent friction and floor bumps load the motors
+//! ([`Stribeck`], [`Floor::load`]), each wheel has its own [`Motor`] ([`crate::spread`]), the
+//! encoder counts the motor shaft ([`Edges`]) while the wheel follows it through the gear's
+//! [`Backlash`], the tyre rolls at its wandering effective radius over its wandering effective
+//! base ([`Tyre`]), and its contact point slips ([`Traction`]) and loses travel at bumps.
 
+use crate::backlash::Backlash;
 use crate::contact::Obstacles;
+use crate::encoder::Edges;
+use crate::floor::Floor;
 use crate::motor::{Motor, StepDecay, WheelState};
 use crate::settings::{BoxSettings, LoadSettings, SimSettings, SlipSettings};
+use crate::stribeck::Stribeck;
+use crate::traction::Traction;
+use crate::tyre::Tyre;
 use bedside_runtime::hal::{BumperState, DriveCommand};
 use bedside_runtime::odometry::integrate_arc;
 use bedside_runtime::pose::Pose;
@@ -25,9 +38,9 @@ const LONGEST_BOUND_S: f64 = 3600.0;
 #[derive(Debug, Clone)]
 pub struct SimWorld {
     step: Duration,
-    motor: Motor,
-    /// The motor's decay over one full `step`, precomputed.
-    step_decay: StepDecay,
+    motors: WheelPair<Motor>,
+    /// Each motor's decay over one full `step`, precomputed.
+    step_decays: WheelPair<StepDecay>,
     friction: f64,
     command_levels: u32,
     nominal_radius_mm: f64,
@@ -53,6 +66,21 @@ pub struct SimWorld {
     blocked: bool,
     bumpers: BumperState,
     slip: Option<Slip>,
+    traction: Option<Traction>,
+    floor: Option<Floor>,
+    tyre: Option<Tyre>,
+    backlash: Option<Backlash>,
+    edges: Option<Edges>,
+    stribeck: Option<Stribeck>,
+    /// Each wheel's rolled path (both directions counted) at its effective radius: where it is on
+    /// the floor's bumps and the traction's patches.
+    wheel_path_mm: WheelPair<f64>,
+    /// Bounds of the error sources' effects, for [`SimWorld::time_until_possible_contact_change`]:
+    /// the most friction they add, the most they add to a true radius, and the most the ground
+    /// travel can exceed the rolled one.
+    max_extra_friction: f64,
+    max_radius_offset_mm: f64,
+    max_ground_factor: f64,
 }
 
 /// The slip process: its distribution and its seeded generator.
@@ -103,10 +131,16 @@ impl SimWorld {
             full_speed_rad_s: platform.full_command_speed_mm_s / nominal_radius_mm,
             time_constant_s: usable(settings.motor_time_constant_ms / 1000.0, 1e-6, 1e6),
         };
+        let seed = settings.seed;
+        let motors = settings
+            .motor_spread
+            .map_or(WheelPair::splat(motor), |s| s.motors(motor, seed));
+        let max_extra_friction = settings.floor.map_or(0.0, |f| f.max_load())
+            + settings.stribeck.map_or(0.0, |s| s.max_extra());
         Self {
             step,
-            step_decay: StepDecay::new(&motor, step.as_secs_f64()),
-            motor,
+            step_decays: motors.map(|m| StepDecay::new(&m, step.as_secs_f64())),
+            motors,
             friction: settings.friction.max(0.0),
             command_levels: settings.command_levels,
             nominal_radius_mm,
@@ -131,6 +165,20 @@ impl SimWorld {
             bumpers,
             // `check` keeps the deviation finite and non-negative, which is all Normal needs.
             slip: settings.slip.as_ref().and_then(Slip::new),
+            traction: settings.traction.map(|s| Traction::new(&s, seed)),
+            floor: settings.floor.map(|s| Floor::new(&s, seed)),
+            tyre: settings.tyre.map(|s| Tyre::new(&s, seed)),
+            backlash: settings.backlash.map(|s| Backlash::new(&s, seed)),
+            edges: settings.encoder.map(|s| Edges::new(&s, seed)),
+            stribeck: settings.stribeck.map(|s| Stribeck::new(&s, seed)),
+            wheel_path_mm: WheelPair::splat(0.0),
+            max_extra_friction,
+            max_radius_offset_mm: settings.tyre.map_or(0.0, |t| t.max_radius_offset_mm()),
+            max_ground_factor: if settings.traction.is_some() {
+                Traction::max_factor()
+            } else {
+                1.0
+            },
         }
     }
 
@@ -158,20 +206,56 @@ impl SimWorld {
     fn sub_step(&mut self, dt: f64) {
         let command = self.quantised;
         let friction = self.friction_per_wheel();
-        let decay = &self.step_decay;
+        let (motors, decays) = (&self.motors, &self.step_decays);
         let next = WheelPair::new(
-            self.motor
-                .advance_with(self.wheels.left, command.left, friction.left, dt, decay),
-            self.motor
-                .advance_with(self.wheels.right, command.right, friction.right, dt, decay),
+            motors.left.advance_with(
+                self.wheels.left,
+                command.left,
+                friction.left,
+                dt,
+                &decays.left,
+            ),
+            motors.right.advance_with(
+                self.wheels.right,
+                command.right,
+                friction.right,
+                dt,
+                &decays.right,
+            ),
         );
-        let mut travel = next
-            .zip_with(self.wheels, |n, o| n.angle_rad - o.angle_rad)
-            .zip_with(self.true_radius_mm, |angle, radius| angle * radius);
+        let mut turned = next.zip_with(self.wheels, |n, o| n.angle_rad - o.angle_rad);
+        let mut lag = None;
+        if let Some(backlash) = &self.backlash {
+            let followed = turned.zip_with(backlash.lag(), |t, l| backlash.follow(l, t));
+            turned = followed.map(|(wheel, _)| wheel);
+            lag = Some(followed.map(|(_, lag)| lag));
+        }
+        let radius = match &self.tyre {
+            Some(tyre) => WheelPair::new(
+                self.true_radius_mm.left + tyre.radius_offset_mm(Wheel::Left),
+                self.true_radius_mm.right + tyre.radius_offset_mm(Wheel::Right),
+            ),
+            None => self.true_radius_mm,
+        };
+        let rolled = turned.zip_with(radius, |angle, radius| angle * radius);
+        let mut travel = rolled;
         if let Some(slip) = &mut self.slip {
             travel = travel.zip_with(slip.factors(), |t, f| t * f);
         }
-        let pose = integrate_arc(&self.pose, travel.left, travel.right, self.true_base_mm);
+        if let Some(traction) = &self.traction {
+            for w in Wheel::BOTH {
+                let accel = (next.get(w).speed_rad_s - self.wheels.get(w).speed_rad_s) / dt
+                    * self.nominal_radius_mm;
+                *travel.get_mut(w) *= traction.factor(w, accel, *rolled.get(w));
+            }
+        }
+        if let Some(floor) = &self.floor {
+            for w in Wheel::BOTH {
+                *travel.get_mut(w) = floor.travel(w, *travel.get(w));
+            }
+        }
+        let base = self.true_base_mm + self.tyre.as_ref().map_or(0.0, Tyre::base_offset_mm);
+        let pose = integrate_arc(&self.pose, travel.left, travel.right, base);
         let before = self.clearance_mm;
         let after = self.obstacles.clearance(pose.position());
         // The wheels stall: the body stops within one sub-step's travel short of the rigid
@@ -186,7 +270,9 @@ impl SimWorld {
         self.wheels = next;
         self.pose = pose;
         self.clearance_mm = after;
-        self.path_mm += ((travel.left + travel.right) / 2.0).abs();
+        let centre_mm = ((travel.left + travel.right) / 2.0).abs();
+        self.path_mm += centre_mm;
+        self.commit_error_sources(rolled, lag, centre_mm);
         self.blocked = false;
         // A switch closes only for an obstacle within the body radius, and the nearest one is
         // `after` away: beyond it none can be closed, and the per-obstacle scan is skipped.
@@ -195,6 +281,40 @@ impl SimWorld {
         } else {
             self.obstacles.bumpers(&self.pose, self.body_radius_mm)
         };
+    }
+
+    /// Moves the error sources on after an accepted sub-step in which the wheels rolled `rolled`
+    /// (mm at their effective radius) and the centre travelled `centre_mm`.
+    fn commit_error_sources(
+        &mut self,
+        rolled: WheelPair<f64>,
+        lag: Option<WheelPair<f64>>,
+        centre_mm: f64,
+    ) {
+        if let (Some(backlash), Some(lag)) = (&mut self.backlash, lag) {
+            backlash.set_lag(lag);
+        }
+        if self.traction.is_none() && self.floor.is_none() {
+            return self.commit_tyre(centre_mm);
+        }
+        for w in Wheel::BOTH {
+            let path = self.wheel_path_mm.get_mut(w);
+            *path += rolled.get(w).abs();
+            let path = *path;
+            if let Some(traction) = &mut self.traction {
+                traction.commit(w, path);
+            }
+            if let Some(floor) = &mut self.floor {
+                floor.commit(w, *rolled.get(w), path);
+            }
+        }
+        self.commit_tyre(centre_mm);
+    }
+
+    fn commit_tyre(&mut self, centre_mm: f64) {
+        if let Some(tyre) = &mut self.tyre {
+            tyre.commit(centre_mm);
+        }
     }
 
     fn quantised_command(&self) -> WheelPair<f64> {
@@ -218,6 +338,17 @@ impl SimWorld {
         for load in &self.loads {
             *friction.get_mut(load.wheel) += load.fraction_at(self.path_mm).max(0.0);
         }
+        if let Some(stribeck) = &self.stribeck {
+            for w in Wheel::BOTH {
+                let rim_mm_s = self.wheels.get(w).speed_rad_s.abs() * self.nominal_radius_mm;
+                *friction.get_mut(w) += stribeck.extra(w, rim_mm_s);
+            }
+        }
+        if let Some(floor) = &self.floor {
+            for w in Wheel::BOTH {
+                *friction.get_mut(w) += floor.load(w, *self.wheel_path_mm.get(w));
+            }
+        }
         friction
     }
 
@@ -233,8 +364,18 @@ impl SimWorld {
         self.command
     }
 
-    /// Encoder counts: wheel angle in nominal pulses, floored towards −∞.
+    /// Encoder counts: motor angle in nominal pulses, floored towards −∞ (or counted against
+    /// jittered edges, [`Edges`]).
     pub fn counts(&self) -> WheelPair<i64> {
+        if let Some(edges) = &self.edges {
+            return WheelPair::new(
+                edges.count(Wheel::Left, self.wheels.left.angle_rad / self.rad_per_pulse),
+                edges.count(
+                    Wheel::Right,
+                    self.wheels.right.angle_rad / self.rad_per_pulse,
+                ),
+            );
+        }
         // `as` saturates; the angle of a real run is far inside i64.
         self.wheels
             .map(|w| (w.angle_rad / self.rad_per_pulse).floor() as i64)
@@ -339,7 +480,8 @@ impl SimWorld {
     /// never shortens the bound and the bumper watcher need not wake for each one (the control
     /// loop gives one every sample) — with friction `f` adding to the drive while a wheel is
     /// braked against its turning direction, every load at full strength; the centre moves no
-    /// faster than the faster rim at the larger true radius.
+    /// faster than the faster rim at the larger true radius (the error sources' worst cases
+    /// included: their extra friction, the fastest motor, the largest tyre, skid while braking).
     pub fn time_until_possible_contact_change(&self) -> Option<Duration> {
         if self.is_at_rest() {
             return None;
@@ -348,9 +490,15 @@ impl SimWorld {
         if self.bumpers.any_closed() || gap.is_nan() || gap <= 0.0 {
             return Some(Duration::ZERO);
         }
-        let max_friction =
-            self.friction + self.loads.iter().map(|l| l.fraction.max(0.0)).sum::<f64>();
-        let max_target = self.motor.full_speed_rad_s * (1.0 + max_friction);
+        let max_friction = self.friction
+            + self.loads.iter().map(|l| l.fraction.max(0.0)).sum::<f64>()
+            + self.max_extra_friction;
+        let full_speed = self
+            .motors
+            .left
+            .full_speed_rad_s
+            .max(self.motors.right.full_speed_rad_s);
+        let max_target = full_speed * (1.0 + max_friction);
         let max_speed = self
             .wheels
             .left
@@ -358,7 +506,9 @@ impl SimWorld {
             .abs()
             .max(self.wheels.right.speed_rad_s.abs())
             .max(max_target);
-        let centre_bound = max_speed * self.true_radius_mm.left.max(self.true_radius_mm.right);
+        let radius = self.true_radius_mm.left.max(self.true_radius_mm.right);
+        let centre_bound =
+            max_speed * (radius + self.max_radius_offset_mm) * self.max_ground_factor;
         let secs = (gap / centre_bound).min(LONGEST_BOUND_S);
         Some(Duration::try_from_secs_f64(secs).unwrap_or(Duration::ZERO))
     }

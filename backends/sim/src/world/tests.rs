@@ -214,8 +214,9 @@ proptest! {
         right_diameter in 112.0..116.0_f64,
         commands in prop::collection::vec((-1.0..1.0_f64, -1.0..1.0_f64, 200_u64..2500), 1..6),
         switch in (-1.0..1.0_f64, -1.0..1.0_f64),
+        error_seed in prop::option::of(0..1000_u64),
     ) {
-        let mut s = SimSettings::paper();
+        let mut s = error_seed.map_or_else(SimSettings::paper, realistic);
         s.right_wheel_diameter_mm = Some(right_diameter);
         s.boxes.push(BoxSettings {
             name: "box".into(), x_min_mm: x_min, y_min_mm: y_min,
@@ -271,4 +272,200 @@ fn slip_makes_the_true_path_differ_from_the_counts_and_repeats_with_its_seed() {
     // The same seed gives the same run; another seed another one.
     assert_eq!(drive(slipping(7)).1, slipped);
     assert_ne!(drive(slipping(8)).1, slipped);
+}
+
+/// A scripted drive touching every part of the physics (ramps, reversal, a turn, a load, a
+/// diameter error, quantisation), for the golden test below.
+fn scripted_drive(s: &SimSettings) -> (WheelPair<i64>, [u64; 3], u64) {
+    let mut w = world(s);
+    let script = [
+        (0.6, 0.6, 1500),
+        (0.3, -0.3, 700),
+        (-0.4, -0.2, 900),
+        (0.0, 0.0, 600),
+    ];
+    for (left, right, hold) in script {
+        w.set_command(WheelPair::new(
+            DriveCommand::new(left),
+            DriveCommand::new(right),
+        ));
+        w.advance(ms(hold));
+    }
+    let p = w.true_pose();
+    let bits = [p.x_mm.to_bits(), p.y_mm.to_bits(), p.heading_rad.to_bits()];
+    (w.counts(), bits, w.path_length_mm().to_bits())
+}
+
+fn golden_settings() -> SimSettings {
+    let mut s = SimSettings::paper();
+    s.right_wheel_diameter_mm = Some(114.3);
+    s.loads = vec![LoadSettings::new(
+        Wheel::Left,
+        0.03,
+        LoadKind::Ramp {
+            from_mm: 100.0,
+            to_mm: 400.0,
+        },
+    )];
+    s
+}
+
+/// Every error source off is the simulator as it was before they existed, bit for bit: these
+/// are the counts, pose and path this drive gave then (commit 1fb7622).
+#[test]
+fn with_the_error_sources_off_motion_is_bit_identical_to_before_them() {
+    let before = (
+        WheelPair::new(179, 127),
+        [
+            4653481771008882326,
+            4656639470645584018,
+            13818759164747074041,
+        ],
+        4648038693229414931,
+    );
+    assert_eq!(scripted_drive(&golden_settings()), before);
+}
+
+/// Every error source on, at the realistic profile's magnitudes (`config/sim-realistic.toml`).
+fn realistic(seed: u64) -> SimSettings {
+    SimSettings {
+        seed,
+        traction: Some(crate::traction::TractionSettings {
+            slip_per_m_s2: 0.015,
+            rolling_slip: 0.001,
+            spread: 0.3,
+            patch_mm: 500.0,
+        }),
+        floor: Some(crate::floor::FloorSettings {
+            bumps_per_m: 2.0,
+            loss_mm: 0.3,
+            load: 0.1,
+            length_mm: 10.0,
+        }),
+        tyre: Some(crate::tyre::TyreSettings {
+            radius_sd_mm: 0.02,
+            base_sd_mm: 2.0,
+            correlation_mm: 3000.0,
+        }),
+        backlash: Some(crate::backlash::BacklashSettings { wheel_deg: 0.5 }),
+        motor_spread: Some(crate::spread::MotorSpreadSettings {
+            gain: 0.02,
+            time_constant: 0.05,
+        }),
+        encoder: Some(crate::encoder::EncoderSettings { edge_jitter: 0.15 }),
+        stribeck: Some(crate::stribeck::StribeckSettings {
+            extra: 0.02,
+            speed_mm_s: 100.0,
+            spread: 0.5,
+        }),
+        ..golden_settings()
+    }
+}
+
+#[test]
+fn the_error_sources_repeat_with_the_seed_and_differ_with_another() {
+    let run = scripted_drive(&realistic(3));
+    assert_ne!(run, scripted_drive(&golden_settings()));
+    assert_eq!(scripted_drive(&realistic(3)), run);
+    assert_ne!(scripted_drive(&realistic(4)).1, run.1);
+}
+
+#[test]
+fn switching_one_source_leaves_the_others_draws_alone() {
+    // The encoder's edges change only what is counted: the true motion of the other six sources
+    // is the same with or without it, bit for bit.
+    let without_encoder = SimSettings {
+        encoder: None,
+        ..realistic(3)
+    };
+    let (counts, pose, path) = scripted_drive(&realistic(3));
+    let (plain_counts, plain_pose, plain_path) = scripted_drive(&without_encoder);
+    assert_eq!((pose, path), (plain_pose, plain_path));
+    assert!((counts.left - plain_counts.left).abs() <= 1);
+    assert!((counts.right - plain_counts.right).abs() <= 1);
+}
+
+#[test]
+fn backlash_is_seen_by_the_encoder_but_not_by_the_floor() {
+    let play = |wheel_deg| {
+        let mut w = world(&SimSettings {
+            backlash: Some(crate::backlash::BacklashSettings { wheel_deg }),
+            ..SimSettings::paper()
+        });
+        w.set_command(forward(0.5));
+        w.advance(ms(2000));
+        w.set_command(forward(-0.5));
+        w.advance(ms(2000));
+        w.set_command(forward(0.0));
+        w.advance(ms(1000));
+        (w.counts(), w.true_pose().x_mm)
+    };
+    let (counts, x) = play(0.0);
+    let (play_counts, play_x) = play(2.0);
+    assert_eq!(counts, play_counts);
+    // Forward, then back by as much: the reversal's 2° of play (1.99 mm on a 57 mm wheel) is
+    // lost backwards, the start's place in the play (uniform) is lost forwards, so the robot
+    // ends between 0 and one play's travel ahead of where the play-free one does.
+    let play_mm = 2.0_f64.to_radians() * 57.0;
+    let shift = play_x - x;
+    assert!(
+        shift > 0.0 && shift <= play_mm + 1e-9,
+        "{shift} vs {play_mm}"
+    );
+}
+
+#[test]
+fn stribeck_friction_costs_speed_only_at_low_speed() {
+    let speed = |u: f64, stribeck| {
+        let mut w = world(&SimSettings {
+            stribeck,
+            ..SimSettings::paper()
+        });
+        w.set_command(forward(u));
+        w.advance(ms(2000));
+        w.wheel_speeds_mm_s().left
+    };
+    let s = Some(crate::stribeck::StribeckSettings {
+        extra: 0.02,
+        speed_mm_s: 100.0,
+        spread: 0.0,
+    });
+    // At 300 mm/s the extra has faded to e^{−9}; at creep (~30 mm/s) it costs most of its 10 mm/s.
+    assert!((speed(0.6, s) - speed(0.6, None)).abs() < 0.01);
+    let slow = speed(0.1, None) - speed(0.1, s);
+    assert!(slow > 5.0 && slow < 10.0, "{slow}");
+}
+
+#[test]
+fn floor_bumps_and_traction_slip_shorten_the_true_path_not_the_counts() {
+    // Rolled distance (motor side, nominal radius: the encoders' view) and true path.
+    let drive = |s: &SimSettings| {
+        let mut w = world(s);
+        w.set_command(forward(0.6));
+        w.advance(ms(10_000));
+        let rolled = w.wheel_travel_mm();
+        ((rolled.left + rolled.right) / 2.0, w.path_length_mm())
+    };
+    let (rolled, path) = drive(&SimSettings::paper());
+    assert!((rolled - path).abs() < 1e-9);
+    let floor = realistic(1).floor;
+    let (floor_rolled, floor_path) = drive(&SimSettings {
+        floor,
+        ..SimSettings::paper()
+    });
+    // The bumps' load slows the motors (the encoders see that: ~1 mm a bump at τ = 80 ms)...
+    assert!(floor_rolled < rolled - 3.0, "{floor_rolled} vs {rolled}");
+    // ...and over ~2.9 m, ~6 bumps a wheel at 0.24 mm each on average lose ~1.4 mm of the
+    // centre's travel that the encoders never see.
+    let unseen = floor_rolled - floor_path;
+    assert!(unseen > 0.3 && unseen < 4.0, "{unseen}");
+    let traction = realistic(1).traction;
+    let (slip_rolled, slip_path) = drive(&SimSettings {
+        traction,
+        ..SimSettings::paper()
+    });
+    assert_eq!(slip_rolled, rolled);
+    // The rolling slip (0.1 % ± 30 %) over ~2.9 m, and 0.6 mm on the start's ramp on top.
+    let unseen = slip_rolled - slip_path;
+    assert!(unseen > 1.5 && unseen < 6.0, "{unseen}");
 }
