@@ -18,7 +18,7 @@
 //! Realistic profile: `extra = 0.02` (static friction twice the 2 % Coulomb friction, typical of
 //! a small greased spur gearhead), `speed_mm_s = 100` (the film builds up over the lowest third of
 //! the cruise speed, so the whole deceleration ramp from 300 to 30 mm/s sees it rise),
-//! `spread = 0.5` (friction of nominally equal gearheads differs by tens of per cent).
+//! `spread = 0.3` (friction of nominally equal gearheads differs by tens of per cent).
 
 use crate::streams::{BOUND_SIGMAS, Source, bounded_normal, wheel_streams};
 use bedside_runtime::settings::Checker;

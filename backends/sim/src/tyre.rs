@@ -16,9 +16,11 @@
 //!
 //! Realistic profile: `radius_sd_mm = 0.02` (a rubber tyre of the paper's 114 mm compresses by
 //! ~0.5 mm under its load; load shifts and floor slope change that by a few per cent),
-//! `base_sd_mm = 2` (a 20–30 mm wide contact patch whose centre of pressure moves by a tenth of
-//! its width), `correlation_mm = 3000` (a room's floor slope and the load's shifts change over
-//! metres, not millimetres).
+//! `base_sd_mm = 4` (where across its 25–30 mm wide contact patch each tyre carries its load
+//! depends on camber, toe and where the load sits), `correlation_mm = 20000` (that changes with
+//! load shifts and the floor over a room's length, so within one run the base error is mostly a
+//! random, slowly drifting constant). The base's magnitude was calibrated: it is what brings the
+//! simulated figure-eight's true return error to the paper's 5–8 cm (docs/simulator-errors.md).
 
 use crate::streams::{BOUND_SIGMAS, Source, bounded_normal, stream};
 use bedside_runtime::settings::Checker;

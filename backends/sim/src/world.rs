@@ -344,9 +344,14 @@ impl SimWorld {
                 *friction.get_mut(w) += stribeck.extra(w, rim_mm_s);
             }
         }
+        // A bump loads a wheel that rolls over it, not one standing on it: where on the edge a
+        // wheel stopped decides whether starting takes more or less, and a stopped wheel held
+        // for ever by its bump would be a stall no real one has.
         if let Some(floor) = &self.floor {
             for w in Wheel::BOTH {
-                *friction.get_mut(w) += floor.load(w, *self.wheel_path_mm.get(w));
+                if self.wheels.get(w).speed_rad_s != 0.0 {
+                    *friction.get_mut(w) += floor.load(w, *self.wheel_path_mm.get(w));
+                }
             }
         }
         friction

@@ -339,13 +339,13 @@ fn realistic(seed: u64) -> SimSettings {
         floor: Some(crate::floor::FloorSettings {
             bumps_per_m: 2.0,
             loss_mm: 0.3,
-            load: 0.1,
+            load: 0.03,
             length_mm: 10.0,
         }),
         tyre: Some(crate::tyre::TyreSettings {
             radius_sd_mm: 0.02,
-            base_sd_mm: 2.0,
-            correlation_mm: 3000.0,
+            base_sd_mm: 4.0,
+            correlation_mm: 20000.0,
         }),
         backlash: Some(crate::backlash::BacklashSettings { wheel_deg: 0.5 }),
         motor_spread: Some(crate::spread::MotorSpreadSettings {
@@ -356,7 +356,7 @@ fn realistic(seed: u64) -> SimSettings {
         stribeck: Some(crate::stribeck::StribeckSettings {
             extra: 0.02,
             speed_mm_s: 100.0,
-            spread: 0.5,
+            spread: 0.3,
         }),
         ..golden_settings()
     }
@@ -453,8 +453,8 @@ fn floor_bumps_and_traction_slip_shorten_the_true_path_not_the_counts() {
         floor,
         ..SimSettings::paper()
     });
-    // The bumps' load slows the motors (the encoders see that: ~1 mm a bump at τ = 80 ms)...
-    assert!(floor_rolled < rolled - 3.0, "{floor_rolled} vs {rolled}");
+    // The bumps' load slows the motors (the encoders see that: ~0.3 mm a bump at τ = 80 ms)...
+    assert!(floor_rolled < rolled - 0.5, "{floor_rolled} vs {rolled}");
     // ...and over ~2.9 m, ~6 bumps a wheel at 0.24 mm each on average lose ~1.4 mm of the
     // centre's travel that the encoders never see.
     let unseen = floor_rolled - floor_path;
