@@ -3,7 +3,9 @@
 
 pub mod accuracy;
 pub mod gains;
+pub mod parallel;
 pub mod plots;
+pub mod stats;
 pub mod timing;
 
 use crate::backends::open;
