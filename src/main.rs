@@ -130,14 +130,34 @@ enum Command {
 
 #[derive(Subcommand)]
 enum BenchCommand {
-    /// The paper's accuracy experiments for each controller: table, CSV, JSON and SVG plots.
+    /// The paper's accuracy experiments as a Monte Carlo bench of one robot: every experiment
+    /// run N times with different seeds per controller and setup; table, CSV, JSON, Markdown and
+    /// SVG plots. Exits 1 if the cross-coupled PI controller misses a target, 2 on bad
+    /// configuration.
     Accuracy {
+        /// Configuration profile layered over the built-in defaults, as for `run` (environment
+        /// `BEDSIDE__…` overrides apply too); repeat to layer several. Without it the bench's
+        /// default profiles are layered (`DEFAULT_PROFILES` in src/bench/accuracy.rs).
+        #[arg(long, value_name = "FILE")]
+        config: Vec<PathBuf>,
+        /// Runs per experiment, controller and setup [default: 100, or 20 with --quick].
+        #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
+        runs: Option<u32>,
+        /// Seed of run 0 (run i uses sim.seed = S + i) [default: the configuration's sim.seed].
+        #[arg(long, value_name = "S")]
+        seed: Option<u64>,
+        /// CI mode: fewer runs, no plots.
+        #[arg(long)]
+        quick: bool,
+        /// Threads to spread the runs over [default: the available cores].
+        #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
+        jobs: Option<u32>,
         /// Where to write accuracy.csv, accuracy.json and the plots.
         #[arg(long, default_value = "target/bench-accuracy")]
         out: PathBuf,
-        /// CI mode: the slip runs once instead of over five seeds, no plots.
-        #[arg(long)]
-        quick: bool,
+        /// Also write the table as a Markdown document (with the command that made it).
+        #[arg(long, value_name = "FILE")]
+        markdown: Option<PathBuf>,
     },
     /// The gain sweep the defaults were chosen from (cross-coupled PI and independent loops).
     Gains,
@@ -274,8 +294,25 @@ fn main() -> ExitCode {
             Err(e) => config_error(&e),
         },
         Command::Bench {
-            command: BenchCommand::Accuracy { out, quick },
-        } => bench_accuracy(&out, quick),
+            command:
+                BenchCommand::Accuracy {
+                    config,
+                    runs,
+                    seed,
+                    quick,
+                    jobs,
+                    out,
+                    markdown,
+                },
+        } => bench_accuracy(AccuracyArgs {
+            config,
+            runs,
+            seed,
+            quick,
+            jobs,
+            out,
+            markdown,
+        }),
         Command::Bench {
             command: BenchCommand::Gains,
         } => bench_gains(),
@@ -381,22 +418,62 @@ fn main() -> ExitCode {
     }
 }
 
-/// Runs the accuracy benchmark; exits 1 if the PI controller misses a target (the table says
-/// which), so CI notices a regression.
-fn bench_accuracy(out: &std::path::Path, quick: bool) -> ExitCode {
-    use bedside::bench::accuracy;
-    let options = accuracy::Options { quick };
-    let bar = indicatif::ProgressBar::new(accuracy::run_count(options));
+/// `bench accuracy`'s arguments.
+struct AccuracyArgs {
+    config: Vec<PathBuf>,
+    runs: Option<u32>,
+    seed: Option<u64>,
+    quick: bool,
+    jobs: Option<u32>,
+    out: PathBuf,
+    markdown: Option<PathBuf>,
+}
+
+/// Runs the accuracy benchmark on the layered configuration; exits 2 if it is invalid, 1 if the
+/// PI controller misses a target (each miss printed with its value and target), so CI notices a
+/// regression.
+fn bench_accuracy(args: AccuracyArgs) -> ExitCode {
+    use bedside::bench::{accuracy, table};
+    let files: Vec<PathBuf> = if args.config.is_empty() {
+        accuracy::DEFAULT_PROFILES
+            .iter()
+            .map(PathBuf::from)
+            .collect()
+    } else {
+        args.config.clone()
+    };
+    let base = match BedsideConfig::load(&files) {
+        Ok(config) => config,
+        Err(e) => return config_error(&e),
+    };
+    if let Err(e) = accuracy::check_suitable(&base) {
+        eprintln!("{e}");
+        return ExitCode::from(EXIT_CONFIG);
+    }
+    let mut options = accuracy::Options::new(args.quick);
+    options.runs = args.runs.unwrap_or(options.runs);
+    options.seed = args.seed;
+    options.workers = args.jobs.map_or(options.workers, |j| j as usize);
+    let layers: Vec<String> = std::iter::once("built-in defaults".to_string())
+        .chain(files.iter().map(|f| f.display().to_string()))
+        .chain(
+            std::env::vars()
+                .filter(|(k, _)| k.starts_with(&format!("{}__", bedside::settings::ENV_PREFIX)))
+                .map(|(k, v)| format!("{k}={v}")),
+        )
+        .collect();
+    let bar = indicatif::ProgressBar::new(accuracy::run_count(&options));
     bar.set_style(
         indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} {msg}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     let started = std::time::Instant::now();
-    let report = accuracy::run(options, &|what| {
+    let report = accuracy::run(&base, options, &|what| {
         bar.set_message(what.to_string());
         bar.inc(1);
     });
     bar.finish_and_clear();
+    let wall_time_s = started.elapsed().as_secs_f64();
     let report = match report {
         Ok(report) => report,
         Err(e) => {
@@ -404,30 +481,40 @@ fn bench_accuracy(out: &std::path::Path, quick: bool) -> ExitCode {
             return ExitCode::from(EXIT_FAILED);
         }
     };
-    say!("{}", accuracy::render(&report).trim_end());
+    say!("configuration: {}\n", layers.join(" + "));
+    say!("{}", table::render_text(&report).trim_end());
     say!(
-        "\n{} runs in {:.1} s of wall time",
-        accuracy::run_count(options),
-        started.elapsed().as_secs_f64()
+        "\n{} drives in {wall_time_s:.1} s of wall time on {} threads",
+        accuracy::run_count(&report.options),
+        report.options.workers
     );
-    if let Err(e) = write_accuracy_outputs(out, &report, !quick) {
+    if let Err(e) = write_accuracy_outputs(&args.out, &report, !args.quick) {
         eprintln!("{e}");
         return ExitCode::from(EXIT_FAILED);
     }
+    if let Some(path) = &args.markdown {
+        let command = std::iter::once("bedside".to_string())
+            .chain(std::env::args().skip(1))
+            .collect::<Vec<_>>()
+            .join(" ");
+        let provenance = table::Provenance {
+            command: &command,
+            layers: &layers,
+            wall_time_s,
+            workers: report.options.workers,
+        };
+        if let Err(e) = std::fs::write(path, table::render_markdown(&report, &provenance)) {
+            eprintln!("cannot write {}: {e}", path.display());
+            return ExitCode::from(EXIT_FAILED);
+        }
+    }
     let missed = report.missed();
     if missed.is_empty() {
-        say!("all targets met; results in {}", out.display());
+        say!("all targets met; results in {}", args.out.display());
         ExitCode::SUCCESS
     } else {
         for r in missed {
-            say!(
-                "TARGET MISSED: {} — {}: {:.2} {} (target {})",
-                r.experiment,
-                r.metric,
-                r.cross_coupled_pi,
-                r.unit,
-                r.target.map(|t| t.to_string()).unwrap_or_default()
-            );
+            say!("{}", table::missed_line(r));
         }
         ExitCode::from(EXIT_FAILED)
     }
@@ -557,7 +644,7 @@ fn write_accuracy_outputs(
         csv::Writer::from_path(&csv_path).map_err(|e| format!("{}: {e}", csv_path.display()))?;
     for row in &report.rows {
         writer
-            .serialize(CsvRow::from(row))
+            .serialize(bedside::bench::table::FlatRow::from(row))
             .map_err(|e| format!("{}: {e}", csv_path.display()))?;
     }
     writer
@@ -570,36 +657,6 @@ fn write_accuracy_outputs(
         bedside::bench::plots::write_all(out, &report.traces).map_err(|e| e.to_string())?;
     }
     Ok(())
-}
-
-/// A flat row for CSV (the target as text).
-#[derive(serde::Serialize)]
-struct CsvRow<'a> {
-    experiment: &'a str,
-    metric: &'a str,
-    unit: &'a str,
-    paper: &'a str,
-    target: String,
-    independent: f64,
-    cross_coupled_p: f64,
-    cross_coupled_pi: f64,
-    pi_meets_target: Option<bool>,
-}
-
-impl<'a> From<&'a bedside::bench::accuracy::Row> for CsvRow<'a> {
-    fn from(r: &'a bedside::bench::accuracy::Row) -> Self {
-        CsvRow {
-            experiment: &r.experiment,
-            metric: &r.metric,
-            unit: r.unit,
-            paper: r.paper,
-            target: r.target.map(|t| t.to_string()).unwrap_or_default(),
-            independent: r.independent,
-            cross_coupled_p: r.cross_coupled_p,
-            cross_coupled_pi: r.cross_coupled_pi,
-            pi_meets_target: r.pi_meets_target(),
-        }
-    }
 }
 
 fn config_error(e: &ConfigError) -> ExitCode {

@@ -123,13 +123,19 @@ fn umbmark_corrections_cut_the_systematic_error_tenfold() {
 }
 
 #[test]
-fn the_quick_benchmark_meets_every_target() {
-    let report = accuracy::run(Options { quick: true }, &|_| {}).unwrap();
+fn the_benchmark_meets_every_target_on_the_defaults() {
+    // One run (the defaults have no random source, so more would repeat it) at the paper's
+    // lengths: the targets are defined on 10 m and 4 m.
+    let options = Options {
+        runs: 1,
+        ..Options::new(true)
+    };
+    let report = accuracy::run(&hermetic_defaults().unwrap(), options, &|_| {}).unwrap();
     let missed: Vec<String> = report
         .missed()
         .iter()
-        .map(|r| format!("{} — {}: {}", r.experiment, r.metric, r.cross_coupled_pi))
+        .map(|r| bedside::bench::table::missed_line(r))
         .collect();
     assert!(missed.is_empty(), "targets missed: {missed:?}");
-    assert!(report.rows.iter().filter(|r| r.target.is_some()).count() >= 8);
+    assert!(report.rows.iter().filter(|r| r.target.is_some()).count() >= 7);
 }

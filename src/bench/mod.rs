@@ -5,7 +5,9 @@ pub mod accuracy;
 pub mod gains;
 pub mod parallel;
 pub mod plots;
+pub mod profiles;
 pub mod stats;
+pub mod table;
 pub mod timing;
 
 use crate::backends::open;
@@ -15,6 +17,7 @@ use bedside_runtime::navigate::Navigator;
 use bedside_runtime::planner::{Goal, PlanOptions, plan_with};
 use bedside_runtime::pose::Pose;
 use bedside_runtime::settings::PlaceSettings;
+use bedside_runtime::timing::LoopKind;
 use serde::Serialize;
 
 /// The built-in defaults with the process environment ignored: a benchmark must measure the
@@ -103,6 +106,15 @@ impl Scenario {
         // A scenario's start is its "home" but no corner is in view there: the benchmarks drive
         // on odometry alone, with no range finders.
         config.ranging.sensors.clear();
+        // A paused clock only moves when every task waits, and a sampler thread sleeping on the
+        // machine's clock never does: the same cycle runs as a tokio task instead, as with
+        // `bedside run --fast` (a robot's profile may ask for the dedicated thread).
+        if config.sampler.loop_kind != LoopKind::Tokio {
+            config.sampler.loop_kind = LoopKind::Tokio;
+            config.sampler.priority = 0;
+            config.sampler.lock_memory = false;
+            config.sampler.cpu = None;
+        }
         config.validate()?;
         let runtime = tokio::runtime::Builder::new_current_thread()
             .enable_time()
