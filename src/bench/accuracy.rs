@@ -432,18 +432,20 @@ pub fn steady_heading_mrad(trace: &Trace, length_mm: f64) -> f64 {
     }
 }
 
-/// Run `i` of a Monte Carlo series: `base` with `sim.seed = first + i` and the slip's and range
-/// finders' own seeds offset by `i`, so every random source draws anew and run 0 is `base`
-/// itself when `first` is its `sim.seed`.
+/// Run `i` of a Monte Carlo series from the first seed `first`: `base` with
+/// `sim.seed = first + i`, and the slip's and range finders' own seeds moved by as much as the
+/// master seed moved (`first − base's sim.seed + i`: by `i` when `first` is the configuration's
+/// own seed), so every random source draws anew in each run and `--seed` picks another sample of
+/// all of them. Run 0 from the configuration's own seed is `base` itself.
 pub fn seeded(base: &BedsideConfig, first: u64, i: u32) -> BedsideConfig {
     let mut config = base.clone();
     if let Some(sim) = config.sim.as_mut() {
-        let i = u64::from(i);
-        sim.seed = first.wrapping_add(i);
+        let offset = first.wrapping_sub(sim.seed).wrapping_add(u64::from(i));
+        sim.seed = sim.seed.wrapping_add(offset);
         if let Some(slip) = sim.slip.as_mut() {
-            slip.seed = slip.seed.wrapping_add(i);
+            slip.seed = slip.seed.wrapping_add(offset);
         }
-        sim.ranging.seed = sim.ranging.seed.wrapping_add(i);
+        sim.ranging.seed = sim.ranging.seed.wrapping_add(offset);
     }
     config
 }
@@ -919,11 +921,19 @@ mod tests {
             seed: 40,
         });
         sim.ranging.seed = 7;
-        let run3 = seeded(&base, 100, 3);
+        sim.seed = 1;
+        let run3 = seeded(&base, 1, 3);
         let sim = run3.sim.unwrap();
-        assert_eq!(sim.seed, 103);
+        assert_eq!(sim.seed, 4);
         assert_eq!(sim.slip.unwrap().seed, 43);
         assert_eq!(sim.ranging.seed, 10);
+        // Another first seed moves every source as far as the master seed.
+        let other = seeded(&base, 101, 3).sim.unwrap();
+        assert_eq!(other.seed, 104);
+        assert_eq!(other.slip.unwrap().seed, 143);
+        assert_eq!(other.ranging.seed, 110);
+        // Below the configuration's seed too, without overflow.
+        assert_eq!(seeded(&base, 0, 0).sim.unwrap().slip.unwrap().seed, 39);
         // Run 0 from the configuration's own seed is the configuration.
         let own = base.sim.as_ref().unwrap().seed;
         assert_eq!(seeded(&base, own, 0), base);

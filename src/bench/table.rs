@@ -71,8 +71,8 @@ fn cells(row: &Row) -> [String; 11] {
 fn legend(report: &Report) -> String {
     let o = &report.options;
     format!(
-        "{} runs per experiment, setup and controller; run i with sim.seed = {} + i (and the slip's \
-         and range finders' seeds + i). Each controller: mean ± standard deviation (p95) over the \
+        "{} runs per experiment, setup and controller; run i with sim.seed = {} + i (the slip's and \
+         range finders' seeds moved as far). Each controller: mean ± standard deviation (p95) over the \
          runs. ind ÷ PI: the median over runs of independent ÷ cross-coupled-pi on the same seed. \
          Targets apply to the cross-coupled PI controller in the setup named.",
         o.runs, report.first_seed
