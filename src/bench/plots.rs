@@ -273,15 +273,20 @@ pub fn figure_eight(path: &Path, traces: &[(ControllerMode, Vec<Trace>)]) -> Res
     write_svg(path, (640, 640), |root| draw_on(root, &chart, &[], &series))
 }
 
+/// True paths drawn at most: enough to show the spread, few enough for a small SVG.
+const MAX_TRUE_PATHS: usize = 20;
+
 /// The cross-coupled PI controller's figure-eight: where odometry believed the robot went in
-/// run 0, and where it really went in every run (the spread of the true return).
+/// run 0, and where it really went in the first [`MAX_TRUE_PATHS`] runs (the spread of the true
+/// return).
 pub fn figure_eight_truth(path: &Path, runs: &[Trace]) -> Result<(), PlotError> {
     let truth = RGBColor(200, 60, 40);
-    let mut series: Vec<Series> = runs
+    let shown = runs.len().min(MAX_TRUE_PATHS);
+    let mut series: Vec<Series> = runs[..shown]
         .iter()
         .enumerate()
         .map(|(i, t)| Series {
-            label: (i == 0).then(|| format!("true path, each of {} runs", runs.len())),
+            label: (i == 0).then(|| format!("true path, runs 0–{} of {}", shown - 1, runs.len())),
             colour: truth,
             width: 1,
             points: t.points.iter().map(|p| metres(p.truth)).collect(),
