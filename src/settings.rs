@@ -31,6 +31,14 @@ use std::path::{Path, PathBuf};
 /// The compiled-in defaults: the paper's platform in a 5 × 4 m room.
 pub const DEFAULT_TOML: &str = include_str!("../config/default.toml");
 
+/// A configuration profile compiled into the binary.
+#[derive(Debug, Clone, Copy)]
+pub struct Profile {
+    /// Where it comes from in the repository, for reports.
+    pub name: &'static str,
+    pub toml: &'static str,
+}
+
 /// Prefix of environment overrides; sections and keys are separated by `__`.
 pub const ENV_PREFIX: &str = "BEDSIDE";
 
@@ -101,9 +109,26 @@ impl BedsideConfig {
         Self::load_with_env(files, Environment::with_prefix(ENV_PREFIX))
     }
 
+    /// As [`BedsideConfig::load`] with compiled-in profiles layered over the defaults before
+    /// the files (a benchmark's default robot, which must not depend on the working directory).
+    pub fn load_with_profiles(
+        profiles: &[Profile],
+        files: &[PathBuf],
+    ) -> Result<Self, ConfigError> {
+        Self::layered(profiles, files, Environment::with_prefix(ENV_PREFIX))
+    }
+
     /// As [`BedsideConfig::load`], with the environment source given (tests pass their own map
     /// rather than mutating the process environment).
     pub fn load_with_env(files: &[PathBuf], env: Environment) -> Result<Self, ConfigError> {
+        Self::layered(&[], files, env)
+    }
+
+    fn layered(
+        profiles: &[Profile],
+        files: &[PathBuf],
+        env: Environment,
+    ) -> Result<Self, ConfigError> {
         let env = env.prefix_separator("__").separator("__").try_parsing(true);
         let mut builder = Config::builder();
         // The first file decides whether the defaults are the base.
@@ -113,6 +138,9 @@ impl BedsideConfig {
         };
         if inherit {
             builder = builder.add_source(File::from_str(DEFAULT_TOML, FileFormat::Toml));
+        }
+        for profile in profiles {
+            builder = builder.add_source(File::from_str(profile.toml, FileFormat::Toml));
         }
         for path in files {
             builder = builder.add_source(
