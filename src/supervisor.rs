@@ -1,5 +1,18 @@
 //! The supervisor: wires the actors from config, watches them, and shuts them down with the
 //! motors stopped first.
+//!
+//! # Shutdown order
+//!
+//! 1. the motors: the motion actor writes the stop command and confirms it (bounded wait; the
+//!    drives also stop when their device is dropped);
+//! 2. the actors, in the reverse order of the data flow, each ended (aborted at its next await)
+//!    and *joined*: the mission queue (no new plan can start), modes, the relocaliser, the
+//!    odometer, the control loop (which owns the motion stage and the motors), the watchdog;
+//! 3. the dedicated control thread, if any, at its next wake-up.
+//!
+//! Every actor task is owned here: the supervisor keeps the [`AbortHandle`] of each, and the
+//! task that watches it (for [`Robot::actor_exited`]) holds its `JoinHandle`, so joining the
+//! watchers is joining the actors — a dropped `JoinHandle` alone would leave its task running.
 
 use crate::backends::{Devices, start_pose};
 use crate::settings::BedsideConfig;
@@ -23,10 +36,14 @@ use bedside_runtime::navigate::Navigator;
 use bedside_runtime::plausibility::{JumpLimit, StallMonitor};
 use bedside_runtime::timing::{LoopKind, TimingSnapshot};
 use std::time::Duration;
-use tokio::task::JoinSet;
+use tokio::task::{AbortHandle, JoinSet};
 
 /// How long shutdown waits for the motion actor to confirm the motors are stopped.
 const STOP_CONFIRM_TIMEOUT: Duration = Duration::from_secs(1);
+
+/// How long shutdown waits for the ended actors to be joined (an aborted task ends at its next
+/// await; only an actor stuck in blocking code could take longer, and is then reported).
+const JOIN_TIMEOUT: Duration = Duration::from_secs(2);
 
 /// A running robot: the handles of its actors. Re-localisation sends its fixes through
 /// [`OdometerHandle::fix`]; the joystick drives through the motion actor, so the watchdog
@@ -39,7 +56,10 @@ pub struct Robot {
     pub relocaliser: RelocaliserHandle,
     pub modes: ModeHandle,
     pub missions: MissionHandle,
+    /// One watcher per actor, holding the actor's `JoinHandle`: ends when the actor ends.
     tasks: JoinSet<&'static str>,
+    /// Every actor, in the order they were started (shutdown ends them in reverse).
+    actors: Vec<(&'static str, AbortHandle)>,
     /// The dedicated control thread, when `[sampler] loop = "dedicated-thread"`.
     control_thread: Option<ControlThread>,
     period: Duration,
@@ -106,19 +126,8 @@ impl Robot {
         store: MissionStore,
     ) -> Result<Robot, StartError> {
         let period = config.sampler.period();
-        let mut tasks = JoinSet::new();
-        fn track(
-            tasks: &mut JoinSet<&'static str>,
-            name: &'static str,
-            handle: tokio::task::JoinHandle<()>,
-        ) {
-            tasks.spawn(async move {
-                if let Err(e) = handle.await {
-                    tracing::error!(actor = name, error = %e, "actor panicked");
-                }
-                name
-            });
-        }
+        let mut actors = Actors::default();
+        let track = |actors: &mut Actors, name, handle| actors.track(name, handle);
         // The watchdog needs the samples and the sampler needs the watchdog's reporter: the
         // sample channel is made first and handed to both.
         let (sample_tx, sample_rx) = sample_channel();
@@ -135,7 +144,7 @@ impl Robot {
             sample_rx.clone(),
             vec![counters_seen, drives_seen],
         );
-        track(&mut tasks, "watchdog", task);
+        track(&mut actors, "watchdog", task);
         let platform = &config.platform;
         let sampler_checks = SamplerChecks {
             jump: JumpLimit::new(
@@ -182,7 +191,7 @@ impl Robot {
         let (sampler, control_thread) = match config.sampler.loop_kind {
             LoopKind::Tokio => {
                 let (sampler, task) = spawn_sampler(parts);
-                track(&mut tasks, "control loop", task);
+                track(&mut actors, "control loop", task);
                 (sampler, None)
             }
             LoopKind::DedicatedThread => {
@@ -195,7 +204,7 @@ impl Robot {
                 let spawned = spawn_control_thread(parts, options)
                     .await
                     .map_err(|e| StartError::ControlThread(e.to_string()))?;
-                track(&mut tasks, "control thread", spawned.thread_task);
+                track(&mut actors, "control thread", spawned.thread_task);
                 (spawned.sampler, Some(spawned.thread))
             }
         };
@@ -204,7 +213,7 @@ impl Robot {
             start_pose(config),
             sampler.subscribe(),
         );
-        track(&mut tasks, "odometer", task);
+        track(&mut actors, "odometer", task);
         let navigator = Navigator {
             geometry: config.platform.geometry(),
             motion: motion.clone(),
@@ -213,7 +222,7 @@ impl Robot {
         };
         let (relocaliser, task) =
             spawn_relocaliser(relocaliser_config(config), devices.range_finders, navigator);
-        track(&mut tasks, "relocaliser", task);
+        track(&mut actors, "relocaliser", task);
         let joystick = devices.joystick.map(|device| {
             let mapper =
                 JoystickMapper::new(config.joystick.clone(), config.platform.wheel_base_mm);
@@ -225,7 +234,7 @@ impl Robot {
             relocaliser: relocaliser.clone(),
             joystick,
         });
-        track(&mut tasks, "modes", task);
+        track(&mut actors, "modes", task);
         let links = QueueLinks {
             mode: modes.subscribe(),
             // Without range finders a home mission only drives home.
@@ -246,14 +255,14 @@ impl Robot {
                 Err(e) => {
                     // Nothing has moved yet; stop what was started, motors first.
                     let _ = tokio::time::timeout(stop_confirm_timeout(period), motion.halt()).await;
-                    tasks.shutdown().await;
+                    actors.end_all().await;
                     if let Some(thread) = control_thread {
                         join_control_thread(thread).await;
                     }
                     return Err(StartError::Missions(e.to_string()));
                 }
             };
-        track(&mut tasks, "missions", task);
+        track(&mut actors, "missions", task);
         Ok(Robot {
             sampler,
             odometer,
@@ -262,7 +271,8 @@ impl Robot {
             relocaliser,
             modes,
             missions,
-            tasks,
+            tasks: actors.watchers,
+            actors: actors.started,
             control_thread,
             period,
         })
@@ -289,7 +299,7 @@ impl Robot {
         } else {
             tracing::error!("the motion actor did not confirm the stop; its devices stop on drop");
         }
-        self.tasks.shutdown().await;
+        end_and_join(&self.actors, &mut self.tasks).await;
         if let Some(thread) = self.control_thread.take() {
             join_control_thread(thread).await;
         }
@@ -297,6 +307,57 @@ impl Robot {
             motors_stopped,
             timing: self.sampler.metrics().snapshot(),
         }
+    }
+}
+
+/// The actors started so far, and a watcher of each.
+#[derive(Default)]
+struct Actors {
+    watchers: JoinSet<&'static str>,
+    started: Vec<(&'static str, AbortHandle)>,
+}
+
+impl Actors {
+    fn track(&mut self, name: &'static str, handle: tokio::task::JoinHandle<()>) {
+        self.started.push((name, handle.abort_handle()));
+        self.watchers.spawn(async move {
+            match handle.await {
+                Err(e) if e.is_panic() => {
+                    tracing::error!(actor = name, error = %e, "actor panicked");
+                }
+                _ => {}
+            }
+            name
+        });
+    }
+
+    async fn end_all(mut self) {
+        end_and_join(&self.started, &mut self.watchers).await;
+    }
+}
+
+/// Ends the actors in the reverse of their start order and waits (bounded) until every one has
+/// finished: each watcher returns only once its actor's task is gone.
+async fn end_and_join(
+    actors: &[(&'static str, AbortHandle)],
+    watchers: &mut JoinSet<&'static str>,
+) {
+    for (name, actor) in actors.iter().rev() {
+        tracing::debug!(actor = name, "ending");
+        actor.abort();
+    }
+    let joined = tokio::time::timeout(JOIN_TIMEOUT, async {
+        while watchers.join_next().await.is_some() {}
+    })
+    .await;
+    if joined.is_err() {
+        let alive: Vec<&str> = actors
+            .iter()
+            .filter(|(_, a)| !a.is_finished())
+            .map(|(name, _)| *name)
+            .collect();
+        tracing::error!(?alive, "actors did not end within {JOIN_TIMEOUT:?}");
+        watchers.abort_all();
     }
 }
 

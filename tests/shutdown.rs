@@ -36,6 +36,35 @@ async fn shutdown_mid_drive_stops_the_motors_first() {
     );
 }
 
+/// After `Robot::shutdown` no task of the robot is left running: every actor was ended and
+/// joined, not merely detached (a dropped `JoinHandle` leaves its task running). Counted with
+/// tokio's alive-task metric against the count before the robot started, mid-mission so that
+/// every actor has work in flight.
+#[tokio::test(start_paused = true)]
+async fn shutdown_ends_and_joins_every_actor() {
+    let runtime = tokio::runtime::Handle::current();
+    let before = runtime.metrics().num_alive_tasks();
+    let config = config();
+    let (robot, _sim) = start(&config).await;
+    robot
+        .missions
+        .submit(bedside_mission::Mission::Home)
+        .await
+        .unwrap();
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let running = runtime.metrics().num_alive_tasks();
+    assert!(running > before + 5, "the actors run as tasks: {running}");
+    let report = robot.shutdown().await;
+    assert!(report.motors_stopped);
+    let after = runtime.metrics().num_alive_tasks();
+    assert_eq!(
+        after,
+        before,
+        "{} task(s) outlived the shutdown",
+        after as i64 - before as i64
+    );
+}
+
 /// Starts `bedside run` in real time, waits until it is driving, sends `signal`, and returns
 /// (exit code, stdout).
 fn interrupt_a_running_robot(signal: &str) -> (Option<i32>, String) {
