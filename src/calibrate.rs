@@ -8,7 +8,7 @@
 use crate::bench::{Scenario, ScenarioError, Strategy};
 use crate::settings::BedsideConfig;
 use crate::{ConfigError, Robot};
-use bedside_runtime::navigate::Navigator;
+use bedside_runtime::actors::navigator::Navigator;
 use bedside_runtime::planner::Goal;
 use bedside_runtime::pose::Pose;
 use bedside_runtime::umbmark::{Corrections, ReturnError, Umbmark, UmbmarkError};

@@ -23,6 +23,7 @@ use bedside_runtime::actors::control_thread::{
 };
 use bedside_runtime::actors::modes::{ModeHandle, ModeWiring, spawn_modes};
 use bedside_runtime::actors::motion::{self, MotionChecks, MotionHandle};
+use bedside_runtime::actors::navigator::Navigator;
 use bedside_runtime::actors::odometer::{OdometerHandle, spawn_odometer};
 use bedside_runtime::actors::relocaliser::{
     RelocaliserConfig, RelocaliserHandle, spawn_relocaliser,
@@ -32,7 +33,6 @@ use bedside_runtime::actors::sampler::{
 };
 use bedside_runtime::actors::watchdog::{WatchdogConfig, WatchdogHandle, spawn_watchdog};
 use bedside_runtime::joystick::JoystickMapper;
-use bedside_runtime::navigate::Navigator;
 use bedside_runtime::plausibility::{JumpLimit, StallMonitor};
 use bedside_runtime::timing::{LoopKind, TimingSnapshot};
 use std::time::Duration;

@@ -4,7 +4,7 @@
 mod common;
 
 use bedside_mission::MissionState;
-use bedside_mission::queue::QueueState;
+use bedside_mission::QueueState;
 use bedside_runtime::actors::Fault;
 use bedside_sim::BoxSettings;
 use common::*;

@@ -6,7 +6,7 @@ mod common;
 
 use async_trait::async_trait;
 use bedside::{BedsideConfig, Robot};
-use bedside_mission::queue::QueueState;
+use bedside_mission::QueueState;
 use bedside_mission::{Mission, MissionState};
 use bedside_runtime::hal::{HalResult, Joystick, JoystickEvent};
 use bedside_runtime::joystick::{ScriptedJoystick, TimedEvent, parse_script};

@@ -9,6 +9,8 @@
 //!   actor, and [`MissionHandle`], the one way in (the HTTP API and the CLI use it).
 
 pub mod book;
+pub mod events;
+pub mod handle;
 pub mod mission;
 pub mod policy;
 pub mod queue;
@@ -18,11 +20,10 @@ pub mod settings;
 pub mod store;
 
 pub use book::{MissionRecord, OffTargetDrive};
+pub use events::{MissionEvent, QueueState};
+pub use handle::MissionHandle;
 pub use mission::{Confirmation, Mission, MissionError, MissionId, MissionState, Priority, Target};
-pub use queue::{
-    MissionEvent, MissionHandle, POSITION_UNKNOWN, QueueConfig, QueueLinks, QueueState, Restored,
-    spawn_mission_queue,
-};
+pub use queue::{POSITION_UNKNOWN, QueueConfig, QueueLinks, Restored, spawn_mission_queue};
 pub use routes::{RouteMap, RouteSettings, WaypointSettings};
 pub use settings::{ConfirmBy, MissionSettings};
 pub use store::{MissionStore, StoreError};

@@ -18,84 +18,32 @@
 //! re-localisation fails fails, and the robot is lost.
 
 use crate::book::{MissionBook, MissionRecord};
+use crate::events::{MissionEvent, QueueState};
+use crate::handle::{MissionHandle, Request};
 use crate::mission::{Confirmation, Mission, MissionError, MissionId, MissionState, Priority};
 use crate::policy::{HomePolicy, SinceHome};
 use crate::routes::{RouteMap, RouteSettings};
 use crate::runner::{RunFailure, RunOutcome, StepRunner};
 use crate::settings::ConfirmBy;
 use crate::store::{AsyncStore, MissionStore};
-use bedside_runtime::actors::motion::{MotionEvent, MotionHandle};
+use bedside_runtime::actors::motion::MotionHandle;
+use bedside_runtime::actors::navigator::{Navigator, Tolerance};
 use bedside_runtime::actors::odometer::{OdometerHandle, PoseEstimate};
 use bedside_runtime::actors::relocaliser::RelocaliserHandle;
 use bedside_runtime::geometry::Geometry;
 use bedside_runtime::mode::Mode;
-use bedside_runtime::navigate::{Navigator, Tolerance};
 use bedside_runtime::pose::{Pose, wrap_angle};
 use bedside_runtime::settings::Places;
-use serde::Serialize;
 use std::future::Future;
 use std::pin::Pin;
 use std::sync::Arc;
 use std::time::Duration;
-use tokio::sync::{broadcast, mpsc, oneshot, watch};
+use tokio::sync::{broadcast, mpsc, watch};
 use tokio::task::JoinHandle;
 
 /// The pause reason after a restart, as the API and the README give it.
 pub const POSITION_UNKNOWN: &str =
     "position unknown after restart: confirm the pose (POST /pose/confirm) or re-localise";
-
-/// What happens in the queue, for logs, displays and the status stream.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-#[serde(tag = "type", rename_all = "kebab-case")]
-pub enum MissionEvent {
-    Queued {
-        id: MissionId,
-        mission: Mission,
-    },
-    StepStarted {
-        id: MissionId,
-        step: usize,
-        description: String,
-    },
-    /// A drive of the active mission follows these graph nodes.
-    Route {
-        id: MissionId,
-        via: Vec<String>,
-    },
-    /// The active mission waits for a load or unload to be confirmed.
-    Waiting {
-        id: MissionId,
-        what: Confirmation,
-    },
-    /// A segment of the active mission's drive started or finished, forwarded from the motion
-    /// actor in order, so one stream tells the whole story.
-    Motion {
-        id: MissionId,
-        event: MotionEvent,
-    },
-    /// A drive of the active mission ended off target (`navigation.off_target` decides whether
-    /// the mission fails with it).
-    OffTarget {
-        id: MissionId,
-        drive: crate::book::OffTargetDrive,
-    },
-    Finished(MissionRecord),
-    Paused {
-        reason: String,
-    },
-    Resumed,
-    PoseConfirmed {
-        pose: Pose,
-    },
-}
-
-/// Whether the queue takes the next mission.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
-#[serde(tag = "queue", rename_all = "kebab-case")]
-pub enum QueueState {
-    Running,
-    Paused { reason: String },
-}
 
 /// What the queue needs to turn missions into motion.
 #[derive(Debug, Clone)]
@@ -125,134 +73,6 @@ impl Restored {
     /// A fresh database: nothing was stored and the robot never moved on it.
     pub fn is_fresh(&self) -> bool {
         self.missions == 0 && !self.position_unknown
-    }
-}
-
-type Reply<T> = oneshot::Sender<Result<T, MissionError>>;
-
-enum Request {
-    Submit(Mission, Priority, Reply<MissionRecord>),
-    List(oneshot::Sender<Vec<MissionRecord>>),
-    Get(MissionId, Reply<MissionRecord>),
-    Cancel(MissionId, Reply<MissionRecord>),
-    Confirm(MissionId, Option<Confirmation>, Reply<Confirmation>),
-    Pause(String, Reply<()>),
-    Resume(Reply<()>),
-    ConfirmPose(Option<Pose>, Reply<Pose>),
-    ClearFinished(Reply<Vec<MissionId>>),
-}
-
-#[derive(Debug, Clone)]
-pub struct MissionHandle {
-    requests: mpsc::Sender<Request>,
-    events: broadcast::Sender<MissionEvent>,
-    state: watch::Receiver<QueueState>,
-    idle: watch::Receiver<bool>,
-    restored: Arc<Restored>,
-}
-
-impl MissionHandle {
-    /// Queues a mission (normal priority); refused at once if a place is unknown or cannot be
-    /// reached. The mission is on disk when this returns.
-    pub async fn submit(&self, mission: Mission) -> Result<MissionId, MissionError> {
-        self.submit_with(mission, Priority::Normal)
-            .await
-            .map(|r| r.id)
-    }
-
-    /// As [`MissionHandle::submit`], with a priority; returns the stored record.
-    pub async fn submit_with(
-        &self,
-        mission: Mission,
-        priority: Priority,
-    ) -> Result<MissionRecord, MissionError> {
-        self.ask(|tx| Request::Submit(mission, priority, tx)).await
-    }
-
-    /// All missions, queued, active and finished, in submission order.
-    pub async fn list(&self) -> Result<Vec<MissionRecord>, MissionError> {
-        let (tx, rx) = oneshot::channel();
-        self.send(Request::List(tx)).await?;
-        rx.await.map_err(|_| MissionError::Stopped)
-    }
-
-    pub async fn get(&self, id: MissionId) -> Result<MissionRecord, MissionError> {
-        self.ask(|tx| Request::Get(id, tx)).await
-    }
-
-    /// Cancels a queued mission, or the active one (the robot stops).
-    pub async fn cancel(&self, id: MissionId) -> Result<MissionRecord, MissionError> {
-        self.ask(|tx| Request::Cancel(id, tx)).await
-    }
-
-    /// Confirms the load or unload the active mission `id` waits for (`None`: whichever it is).
-    /// This is also the hook an arm controller calls in process.
-    pub async fn confirm(
-        &self,
-        id: MissionId,
-        what: Option<Confirmation>,
-    ) -> Result<Confirmation, MissionError> {
-        self.ask(|tx| Request::Confirm(id, what, tx)).await
-    }
-
-    pub async fn pause(&self, reason: impl Into<String>) -> Result<(), MissionError> {
-        let reason = reason.into();
-        self.ask(|tx| Request::Pause(reason, tx)).await
-    }
-
-    /// Resumes the queue; refused while the position is unknown after a restart.
-    pub async fn resume(&self) -> Result<(), MissionError> {
-        self.ask(Request::Resume).await
-    }
-
-    /// Confirms where the robot is (`None`: where odometry says) as an absolute fix, and lifts
-    /// the pause a restart left. Refused while a mission is active.
-    pub async fn confirm_pose(&self, pose: Option<Pose>) -> Result<Pose, MissionError> {
-        self.ask(|tx| Request::ConfirmPose(pose, tx)).await
-    }
-
-    /// Forgets finished missions (done, failed, cancelled, interrupted); returns their ids.
-    pub async fn clear_finished(&self) -> Result<Vec<MissionId>, MissionError> {
-        self.ask(Request::ClearFinished).await
-    }
-
-    pub fn state(&self) -> QueueState {
-        self.state.borrow().clone()
-    }
-
-    pub fn subscribe_state(&self) -> watch::Receiver<QueueState> {
-        self.state.clone()
-    }
-
-    /// What the store held at start.
-    pub fn restored(&self) -> &Restored {
-        &self.restored
-    }
-
-    pub fn subscribe(&self) -> broadcast::Receiver<MissionEvent> {
-        self.events.subscribe()
-    }
-
-    /// Waits until no mission is active and none can start: the queue is empty or paused.
-    pub async fn wait_idle(&self) -> Result<QueueState, MissionError> {
-        let mut idle = self.idle.clone();
-        idle.wait_for(|idle| *idle)
-            .await
-            .map_err(|_| MissionError::Stopped)?;
-        Ok(self.state())
-    }
-
-    async fn ask<T>(&self, request: impl FnOnce(Reply<T>) -> Request) -> Result<T, MissionError> {
-        let (tx, rx) = oneshot::channel();
-        self.send(request(tx)).await?;
-        rx.await.map_err(|_| MissionError::Stopped)?
-    }
-
-    async fn send(&self, request: Request) -> Result<(), MissionError> {
-        self.requests
-            .send(request)
-            .await
-            .map_err(|_| MissionError::Stopped)
     }
 }
 

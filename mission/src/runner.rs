@@ -5,14 +5,14 @@
 //! (a cancel): dropping abandons the motion actor's plan, which stops the robot.
 
 use crate::book::OffTargetDrive;
+use crate::events::MissionEvent;
 use crate::mission::{Confirmation, MissionId, MissionState, MissionStep};
-use crate::queue::MissionEvent;
 use crate::routes::RouteMap;
 use crate::settings::ConfirmBy;
 use bedside_runtime::actors::motion::{MotionError, MotionEvent};
+use bedside_runtime::actors::navigator::{DriveOutcome, Navigator};
 use bedside_runtime::actors::relocaliser::{Prior, RelocaliserHandle};
 use bedside_runtime::arrival::OffTarget;
-use bedside_runtime::navigate::{DriveOutcome, Navigator};
 use bedside_runtime::planner::Goal;
 use bedside_runtime::pose::Pose;
 use std::sync::Arc;

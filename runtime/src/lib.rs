@@ -19,7 +19,6 @@ pub mod hal;
 pub mod joystick;
 pub mod manual;
 pub mod mode;
-pub mod navigate;
 pub mod odometry;
 pub mod planner;
 pub mod plausibility;

@@ -13,7 +13,7 @@ pub mod timing;
 use crate::backends::open;
 use crate::settings::BedsideConfig;
 use crate::supervisor::Robot;
-use bedside_runtime::navigate::Navigator;
+use bedside_runtime::actors::navigator::Navigator;
 use bedside_runtime::planner::{Goal, PlanOptions, plan_with};
 use bedside_runtime::pose::Pose;
 use bedside_runtime::settings::PlaceSettings;

@@ -24,6 +24,7 @@
 pub mod control_thread;
 pub mod modes;
 pub mod motion;
+pub mod navigator;
 pub mod odometer;
 pub mod relocaliser;
 pub mod sampler;

@@ -8,8 +8,8 @@
 //! from.
 
 use crate::actors::motion::{MotionError, MotionState};
+use crate::actors::navigator::Navigator;
 use crate::hal::RangeFinders;
-use crate::navigate::Navigator;
 use crate::planner::Goal;
 use crate::pose::{Pose, wrap_angle};
 use crate::relocalise::{

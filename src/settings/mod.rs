@@ -14,7 +14,9 @@
 //! and exits with code 2 before anything is started.
 
 use crate::api::ApiSettings;
-use crate::backends::BackendSettings;
+mod backend;
+
+pub use backend::{BackendName, BackendSettings, JoystickBackend};
 use bedside_linux::LinuxSettings;
 use bedside_mission::{MissionSettings, RouteSettings};
 use bedside_runtime::settings::{
@@ -29,7 +31,7 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// The compiled-in defaults: the paper's platform in a 5 × 4 m room.
-pub const DEFAULT_TOML: &str = include_str!("../config/default.toml");
+pub const DEFAULT_TOML: &str = include_str!("../../config/default.toml");
 
 /// A configuration profile compiled into the binary.
 #[derive(Debug, Clone, Copy)]

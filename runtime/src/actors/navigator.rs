@@ -1,5 +1,6 @@
-//! Driving to goals: plans each goal from the odometry pose actually reached, and finishes with a
-//! short correction move when the final pose misses by more than a tolerance.
+//! Driving to goals, the async shell around the pure planner and arrival judgement: plans each
+//! goal from the odometry pose actually reached, and finishes with a short correction move when
+//! the final pose misses by more than a tolerance.
 //!
 //! A plan made at once for several goals carries each leg's residual (a heading quantum, a
 //! controller transient) into the next; planning goal by goal from odometry lets every leg start

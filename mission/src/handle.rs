@@ -1,0 +1,138 @@
+//! The mission queue's handle: the requests other actors and the API send to the queue actor,
+//! each answered on its own oneshot, and the queue's state and events to watch.
+
+use crate::book::MissionRecord;
+use crate::events::{MissionEvent, QueueState};
+use crate::mission::{Confirmation, Mission, MissionError, MissionId, Priority};
+use crate::queue::Restored;
+use bedside_runtime::pose::Pose;
+use std::sync::Arc;
+use tokio::sync::{broadcast, mpsc, oneshot, watch};
+
+pub(crate) type Reply<T> = oneshot::Sender<Result<T, MissionError>>;
+
+pub(crate) enum Request {
+    Submit(Mission, Priority, Reply<MissionRecord>),
+    List(oneshot::Sender<Vec<MissionRecord>>),
+    Get(MissionId, Reply<MissionRecord>),
+    Cancel(MissionId, Reply<MissionRecord>),
+    Confirm(MissionId, Option<Confirmation>, Reply<Confirmation>),
+    Pause(String, Reply<()>),
+    Resume(Reply<()>),
+    ConfirmPose(Option<Pose>, Reply<Pose>),
+    ClearFinished(Reply<Vec<MissionId>>),
+}
+
+#[derive(Debug, Clone)]
+pub struct MissionHandle {
+    pub(crate) requests: mpsc::Sender<Request>,
+    pub(crate) events: broadcast::Sender<MissionEvent>,
+    pub(crate) state: watch::Receiver<QueueState>,
+    pub(crate) idle: watch::Receiver<bool>,
+    pub(crate) restored: Arc<Restored>,
+}
+
+impl MissionHandle {
+    /// Queues a mission (normal priority); refused at once if a place is unknown or cannot be
+    /// reached. The mission is on disk when this returns.
+    pub async fn submit(&self, mission: Mission) -> Result<MissionId, MissionError> {
+        self.submit_with(mission, Priority::Normal)
+            .await
+            .map(|r| r.id)
+    }
+
+    /// As [`MissionHandle::submit`], with a priority; returns the stored record.
+    pub async fn submit_with(
+        &self,
+        mission: Mission,
+        priority: Priority,
+    ) -> Result<MissionRecord, MissionError> {
+        self.ask(|tx| Request::Submit(mission, priority, tx)).await
+    }
+
+    /// All missions, queued, active and finished, in submission order.
+    pub async fn list(&self) -> Result<Vec<MissionRecord>, MissionError> {
+        let (tx, rx) = oneshot::channel();
+        self.send(Request::List(tx)).await?;
+        rx.await.map_err(|_| MissionError::Stopped)
+    }
+
+    pub async fn get(&self, id: MissionId) -> Result<MissionRecord, MissionError> {
+        self.ask(|tx| Request::Get(id, tx)).await
+    }
+
+    /// Cancels a queued mission, or the active one (the robot stops).
+    pub async fn cancel(&self, id: MissionId) -> Result<MissionRecord, MissionError> {
+        self.ask(|tx| Request::Cancel(id, tx)).await
+    }
+
+    /// Confirms the load or unload the active mission `id` waits for (`None`: whichever it is).
+    /// This is also the hook an arm controller calls in process.
+    pub async fn confirm(
+        &self,
+        id: MissionId,
+        what: Option<Confirmation>,
+    ) -> Result<Confirmation, MissionError> {
+        self.ask(|tx| Request::Confirm(id, what, tx)).await
+    }
+
+    pub async fn pause(&self, reason: impl Into<String>) -> Result<(), MissionError> {
+        let reason = reason.into();
+        self.ask(|tx| Request::Pause(reason, tx)).await
+    }
+
+    /// Resumes the queue; refused while the position is unknown after a restart.
+    pub async fn resume(&self) -> Result<(), MissionError> {
+        self.ask(Request::Resume).await
+    }
+
+    /// Confirms where the robot is (`None`: where odometry says) as an absolute fix, and lifts
+    /// the pause a restart left. Refused while a mission is active.
+    pub async fn confirm_pose(&self, pose: Option<Pose>) -> Result<Pose, MissionError> {
+        self.ask(|tx| Request::ConfirmPose(pose, tx)).await
+    }
+
+    /// Forgets finished missions (done, failed, cancelled, interrupted); returns their ids.
+    pub async fn clear_finished(&self) -> Result<Vec<MissionId>, MissionError> {
+        self.ask(Request::ClearFinished).await
+    }
+
+    pub fn state(&self) -> QueueState {
+        self.state.borrow().clone()
+    }
+
+    pub fn subscribe_state(&self) -> watch::Receiver<QueueState> {
+        self.state.clone()
+    }
+
+    /// What the store held at start.
+    pub fn restored(&self) -> &Restored {
+        &self.restored
+    }
+
+    pub fn subscribe(&self) -> broadcast::Receiver<MissionEvent> {
+        self.events.subscribe()
+    }
+
+    /// Waits until no mission is active and none can start: the queue is empty or paused.
+    pub async fn wait_idle(&self) -> Result<QueueState, MissionError> {
+        let mut idle = self.idle.clone();
+        idle.wait_for(|idle| *idle)
+            .await
+            .map_err(|_| MissionError::Stopped)?;
+        Ok(self.state())
+    }
+
+    async fn ask<T>(&self, request: impl FnOnce(Reply<T>) -> Request) -> Result<T, MissionError> {
+        let (tx, rx) = oneshot::channel();
+        self.send(request(tx)).await?;
+        rx.await.map_err(|_| MissionError::Stopped)?
+    }
+
+    async fn send(&self, request: Request) -> Result<(), MissionError> {
+        self.requests
+            .send(request)
+            .await
+            .map_err(|_| MissionError::Stopped)
+    }
+}
