@@ -172,6 +172,33 @@ enum BenchCommand {
         #[arg(long, default_value_t = 60, value_parser = clap::value_parser!(u64).range(1..=1440))]
         minutes: u64,
     },
+    /// Odometry drift over a day of fetch missions, with and without the home re-localisation:
+    /// the true pose error after each mission and before and after each fix; table, CSV, SVG.
+    /// Exits 1 if the p95 error at the day's end with fixes is over 10 mm.
+    Drift {
+        /// Profiles layered over the built-in defaults as `run` loads them (repeatable);
+        /// without it, the bench's default profiles (mechanical errors and slip).
+        #[arg(long)]
+        config: Vec<PathBuf>,
+        /// Fetch missions a day (default 50; 16 with --quick).
+        #[arg(long, value_parser = clap::value_parser!(u32).range(1..=1000))]
+        missions: Option<u32>,
+        /// Days per arm, on seeds S, S+1, … (default 10; 2 with --quick).
+        #[arg(long, value_parser = clap::value_parser!(u32).range(1..=200))]
+        runs: Option<u32>,
+        /// First seed S (default: the configuration's `sim.seed`).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Where to write the CSVs, the plot and the default profiles used.
+        #[arg(long, default_value = "target/bench-drift")]
+        out: PathBuf,
+        /// Also write the tables and the command as a Markdown page (e.g. docs/drift/README.md).
+        #[arg(long, value_name = "FILE")]
+        markdown: Option<PathBuf>,
+        /// CI mode: a short day on two seeds.
+        #[arg(long)]
+        quick: bool,
+    },
 }
 
 /// `50ms`, `1ms` or a bare number of milliseconds, 1 to 1000 (what `[sampler] period_ms` allows).
@@ -302,6 +329,24 @@ fn main() -> ExitCode {
         Command::Bench {
             command: BenchCommand::SimSpeed { minutes },
         } => bench_sim_speed(std::time::Duration::from_secs(minutes * 60)),
+        Command::Bench {
+            command:
+                BenchCommand::Drift {
+                    config,
+                    missions,
+                    runs,
+                    seed,
+                    out,
+                    markdown,
+                    quick,
+                },
+        } => bench_drift(
+            &config,
+            (missions, runs, seed),
+            &out,
+            markdown.as_deref(),
+            quick,
+        ),
         Command::Calibrate {
             command: CalibrateCommand::Umbmark(args),
         } => match bedside::calibrate::umbmark(&args) {
@@ -433,6 +478,80 @@ fn bench_accuracy(out: &std::path::Path, quick: bool) -> ExitCode {
                 r.target.map(|t| t.to_string()).unwrap_or_default()
             );
         }
+        ExitCode::from(EXIT_FAILED)
+    }
+}
+
+/// Runs the drift bench; exits 1 if the day's end with home fixes misses the target (or a day
+/// could not run), 2 for a configuration the bench cannot use.
+fn bench_drift(
+    files: &[PathBuf],
+    (missions, runs, seed): (Option<u32>, Option<u32>, Option<u64>),
+    out: &std::path::Path,
+    markdown: Option<&std::path::Path>,
+    quick: bool,
+) -> ExitCode {
+    use bedside::bench::drift;
+    let files = if files.is_empty() {
+        match drift::write_profiles(&out.join("profiles"), drift::DEFAULT_PROFILES) {
+            Ok(files) => files,
+            Err(e) => {
+                eprintln!("{e}");
+                return ExitCode::from(EXIT_FAILED);
+            }
+        }
+    } else {
+        files.to_vec()
+    };
+    let config = match BedsideConfig::load(&files) {
+        Ok(config) => config,
+        Err(e) => return config_error(&e),
+    };
+    let options = drift::Options {
+        missions: missions.unwrap_or(if quick { 16 } else { 50 }),
+        runs: runs.unwrap_or(if quick { 2 } else { 10 }),
+        seed: seed.unwrap_or_else(|| config.sim.as_ref().map_or(1, |s| s.seed)),
+    };
+    let bar = indicatif::ProgressBar::new(u64::from(options.runs) * 2);
+    let started = std::time::Instant::now();
+    let report = drift::run(&config, options, &|what| {
+        bar.set_message(what.to_string());
+        bar.inc(1);
+    });
+    bar.finish_and_clear();
+    let report = match report {
+        Ok(report) => report,
+        Err(e @ drift::DriftError::Config(_)) => {
+            eprintln!("{e}");
+            return ExitCode::from(EXIT_CONFIG);
+        }
+        Err(e) => {
+            eprintln!("the benchmark could not run: {e}");
+            return ExitCode::from(EXIT_FAILED);
+        }
+    };
+    let wall_s = started.elapsed().as_secs_f64();
+    say!("{}", drift::render(&report).trim_end());
+    say!("\n{} days in {wall_s:.1} s of wall time", options.runs * 2);
+    let written = drift::write_outputs(out, &report).and_then(|written| match markdown {
+        Some(path) => {
+            let command: Vec<String> = std::env::args().collect();
+            let profiles: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();
+            let page = drift::markdown(&report, &command.join(" "), &profiles, wall_s);
+            std::fs::write(path, page)
+                .map(|()| written)
+                .map_err(|e| drift::DriftError::Io(format!("{}: {e}", path.display())))
+        }
+        None => Ok(written),
+    });
+    if let Err(e) = written {
+        eprintln!("{e}");
+        return ExitCode::from(EXIT_FAILED);
+    }
+    say!("results in {}", out.display());
+    if report.verdict().met() {
+        ExitCode::SUCCESS
+    } else {
         ExitCode::from(EXIT_FAILED)
     }
 }
