@@ -492,7 +492,8 @@ fn bench_drift(
     quick: bool,
 ) -> ExitCode {
     use bedside::bench::drift;
-    let files = if files.is_empty() {
+    let built_in = files.is_empty();
+    let files = if built_in {
         match drift::write_profiles(&out.join("profiles"), drift::DEFAULT_PROFILES) {
             Ok(files) => files,
             Err(e) => {
@@ -536,7 +537,15 @@ fn bench_drift(
     let written = drift::write_outputs(out, &report).and_then(|written| match markdown {
         Some(path) => {
             let command: Vec<String> = std::env::args().collect();
-            let profiles: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();
+            let origin = if built_in {
+                " (built in: `bench::drift::DEFAULT_PROFILES`, written there)"
+            } else {
+                ""
+            };
+            let profiles: Vec<String> = files
+                .iter()
+                .map(|f| format!("`{}`{origin}", f.display()))
+                .collect();
             let page = drift::markdown(&report, &command.join(" "), &profiles, wall_s);
             std::fs::write(path, page)
                 .map(|()| written)

@@ -26,7 +26,13 @@ fn day() -> Report {
         runs: SEEDS,
         seed: 1,
     };
-    drift::run(&config, options, &|_| {}).expect("the day runs")
+    let report = drift::run(&config, options, &|_| {}).expect("the day runs");
+    assert!(
+        report.ended.is_empty(),
+        "days stopped early: {:?}",
+        report.ended
+    );
+    report
 }
 
 /// The true position error of `arm`, seed `run`, after `mission` fetches.

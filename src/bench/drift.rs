@@ -54,7 +54,8 @@ const UMBMARK_TOML: &str = "# UMBmark corrections of sim-mechanical-errors.toml 
                             left_wheel_scale = 0.999051\nright_wheel_scale = 1.000949\n";
 
 /// What the bench layers over the defaults when no `--config` is given: the drift sources the
-/// simulator has (UMBmark's textbook systematic errors, calibrated, and a modest slip).
+/// simulator has (UMBmark's textbook systematic errors, calibrated, and a modest slip). The
+/// simulator's realistic profile, when it lands, belongs in this list.
 pub const DEFAULT_PROFILES: &[Profile] = &[
     Profile {
         name: "sim-mechanical-errors.toml",
@@ -157,12 +158,26 @@ pub struct FixPoint {
     pub max_residual_mm: f64,
 }
 
+/// A day that stopped before its last fetch: a mission failed (a bumper touched the bed: drift
+/// is what the bench measures, so that is a result, not a broken bench), a fix failed, or a
+/// mission never finished. Its points up to there are kept.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EndedDay {
+    pub arm: Arm,
+    pub run: u32,
+    pub seed: u64,
+    /// The fetch it stopped in.
+    pub mission: u32,
+    pub reason: String,
+}
+
 /// Every point of every day.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Report {
     pub options: Options,
     pub missions: Vec<MissionPoint>,
     pub fixes: Vec<FixPoint>,
+    pub ended: Vec<EndedDay>,
 }
 
 /// Why the experiment could not run.
@@ -172,14 +187,6 @@ pub enum DriftError {
     Config(String),
     #[error("the robot did not start: {0}")]
     Start(String),
-    #[error("{arm}, run {run} (seed {seed}), fetch {mission}: {reason}")]
-    Day {
-        arm: Arm,
-        run: u32,
-        seed: u64,
-        mission: u32,
-        reason: String,
-    },
     #[error("{0}")]
     Io(String),
 }
@@ -273,6 +280,7 @@ pub fn run(
         options,
         missions: Vec::new(),
         fixes: Vec::new(),
+        ended: Vec::new(),
     };
     for run in 0..options.runs {
         for arm in Arm::BOTH {
@@ -280,9 +288,10 @@ pub fn run(
             progress(&format!("{arm}, seed {seed}"));
             let config = day_config(base, arm, run, options.seed)?;
             let day = Day { arm, run, seed };
-            let (missions, fixes) = day.run(&config, &errands, options.missions)?;
-            report.missions.extend(missions);
-            report.fixes.extend(fixes);
+            let log = day.run(&config, &errands, options.missions)?;
+            report.missions.extend(log.missions);
+            report.fixes.extend(log.fixes);
+            report.ended.extend(log.ended);
         }
     }
     Ok(report)
@@ -296,16 +305,22 @@ struct Day {
     seed: u64,
 }
 
-type DayPoints = (Vec<MissionPoint>, Vec<FixPoint>);
+/// What one day recorded.
+#[derive(Debug, Default)]
+struct DayLog {
+    missions: Vec<MissionPoint>,
+    fixes: Vec<FixPoint>,
+    ended: Option<EndedDay>,
+}
 
 impl Day {
-    fn failed(&self, mission: u32, reason: impl Into<String>) -> DriftError {
-        DriftError::Day {
+    fn ended(&self, mission: u32, reason: String) -> EndedDay {
+        EndedDay {
             arm: self.arm,
             run: self.run,
             seed: self.seed,
             mission,
-            reason: reason.into(),
+            reason,
         }
     }
 
@@ -316,7 +331,7 @@ impl Day {
         config: &BedsideConfig,
         errands: &[Mission],
         missions: u32,
-    ) -> Result<DayPoints, DriftError> {
+    ) -> Result<DayLog, DriftError> {
         let runtime = tokio::runtime::Builder::new_current_thread()
             .enable_time()
             .start_paused(true)
@@ -330,9 +345,9 @@ impl Day {
             let robot = Robot::start(config, opened.devices)
                 .await
                 .map_err(|e| DriftError::Start(e.to_string()))?;
-            let recorded = self.record(&robot, &sim, errands, missions).await;
+            let log = self.record(&robot, &sim, errands, missions).await;
             robot.shutdown().await;
-            recorded
+            Ok(log)
         })
     }
 
@@ -342,7 +357,7 @@ impl Day {
         sim: &SimHandle,
         errands: &[Mission],
         missions: u32,
-    ) -> Result<DayPoints, DriftError> {
+    ) -> DayLog {
         let mut events = robot.missions.subscribe();
         let mut fix_events = robot.relocaliser.subscribe();
         let start = tokio::time::Instant::now();
@@ -378,21 +393,25 @@ impl Day {
                 max_residual_mm: r.max_residual_mm,
             }
         };
-        let mut points = vec![point(0, "start")];
-        let mut fixes = Vec::new();
+        let mut log = DayLog {
+            missions: vec![point(0, "start")],
+            ..DayLog::default()
+        };
         for (index, errand) in (1..=missions).zip(errands.iter().cycle()) {
-            let id = robot
-                .missions
-                .submit(errand.clone())
-                .await
-                .map_err(|e| self.failed(index, format!("refused: {e}")))?;
+            let id = match robot.missions.submit(errand.clone()).await {
+                Ok(id) => id,
+                Err(e) => {
+                    log.ended = Some(self.ended(index, format!("{errand} refused: {e}")));
+                    return log;
+                }
+            };
             let finished = async {
                 loop {
                     tokio::select! {
                         // A fix is announced before its Home mission finishes: take it first.
                         biased;
                         fix = fix_events.recv() => match fix {
-                            Ok(FixEvent::Succeeded(r)) => fixes.push(fix_point(index - 1, &r)),
+                            Ok(FixEvent::Succeeded(r)) => log.fixes.push(fix_point(index - 1, &r)),
                             Ok(FixEvent::Failed { reason }) => {
                                 return Err(format!("the home fix failed: {reason}"));
                             }
@@ -405,11 +424,11 @@ impl Day {
                                     return Err(format!("{}: {:?}", record.mission, record.state));
                                 }
                                 if record.id == id {
-                                    points.push(point(index, "fetch"));
+                                    log.missions.push(point(index, "fetch"));
                                     return Ok(());
                                 }
                                 let kind = if record.mission == Mission::Home { "home" } else { "other" };
-                                points.push(point(index - 1, kind));
+                                log.missions.push(point(index - 1, kind));
                             }
                             Ok(MissionEvent::Paused { reason }) => {
                                 return Err(format!("the queue paused: {reason}"));
@@ -424,21 +443,18 @@ impl Day {
                     }
                 }
             };
-            match tokio::time::timeout(MISSION_TIME_LIMIT, finished).await {
-                Ok(Ok(())) => {}
-                Ok(Err(reason)) => return Err(self.failed(index, reason)),
-                Err(_) => {
-                    return Err(self.failed(
-                        index,
-                        format!(
-                            "not finished after {} s of simulated time",
-                            MISSION_TIME_LIMIT.as_secs()
-                        ),
-                    ));
-                }
-            }
+            let reason = match tokio::time::timeout(MISSION_TIME_LIMIT, finished).await {
+                Ok(Ok(())) => continue,
+                Ok(Err(reason)) => reason,
+                Err(_) => format!(
+                    "not finished after {} s of simulated time",
+                    MISSION_TIME_LIMIT.as_secs()
+                ),
+            };
+            log.ended = Some(self.ended(index, reason));
+            break;
         }
-        Ok((points, fixes))
+        log
     }
 }
 

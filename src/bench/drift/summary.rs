@@ -83,26 +83,33 @@ impl Report {
     pub fn verdict(&self) -> Verdict {
         let end = self.options.missions;
         let p95 = |arm| self.error_after(arm, end).map_or(f64::NAN, |s| s.p95);
+        let ended = |arm| self.ended.iter().filter(|d| d.arm == arm).count();
         Verdict {
             mission: end,
             with_fixes_p95_mm: p95(Arm::WithFixes),
             without_fixes_p95_mm: p95(Arm::WithoutFixes),
+            with_fixes_ended: ended(Arm::WithFixes),
+            without_fixes_ended: ended(Arm::WithoutFixes),
         }
     }
 }
 
-/// The p95 true position error at the end of the day, of both arms.
+/// The p95 true position error at the end of the day, of both arms, over the days that got
+/// there, and how many did not.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Verdict {
     pub mission: u32,
     pub with_fixes_p95_mm: f64,
     pub without_fixes_p95_mm: f64,
+    pub with_fixes_ended: usize,
+    pub without_fixes_ended: usize,
 }
 
 impl Verdict {
-    /// Not met when the figure is missing (NaN) either.
+    /// Not met when the figure is missing (NaN) or a day with fixes stopped early either: the
+    /// days that stopped would be the worst ones.
     pub fn met(&self) -> bool {
-        self.with_fixes_p95_mm <= TARGET_MM
+        self.with_fixes_p95_mm <= TARGET_MM && self.with_fixes_ended == 0
     }
 }
 
@@ -111,12 +118,21 @@ impl std::fmt::Display for Verdict {
         write!(
             f,
             "target: after {} missions with home fixes, p95 true position error ≤ {TARGET_MM} mm: \
-             {:.1} mm, {} (without fixes: {:.1} mm)",
+             {:.1} mm{}, {} (without fixes: {:.1} mm{})",
             self.mission,
             self.with_fixes_p95_mm,
+            stopped(self.with_fixes_ended),
             if self.met() { "MET" } else { "MISSED" },
-            self.without_fixes_p95_mm
+            self.without_fixes_p95_mm,
+            stopped(self.without_fixes_ended),
         )
+    }
+}
+
+fn stopped(days: usize) -> String {
+    match days {
+        0 => String::new(),
+        n => format!(" over the days that got there; {n} stopped early"),
     }
 }
 
@@ -141,9 +157,9 @@ pub fn render(report: &Report) -> String {
     );
     let _ = writeln!(
         s,
-        "| arm | after mission | distance (m) | mean (mm) | p95 (mm) | max (mm) | heading p95 (°) |"
+        "| arm | after mission | days | distance (m) | mean (mm) | p95 (mm) | max (mm) | heading p95 (°) |"
     );
-    let _ = writeln!(s, "|---|---:|---:|---:|---:|---:|---:|");
+    let _ = writeln!(s, "|---|---:|---:|---:|---:|---:|---:|---:|");
     for arm in Arm::BOTH {
         for m in checkpoints(o.missions) {
             let (Some(e), Some(h)) = (
@@ -162,8 +178,21 @@ pub fn render(report: &Report) -> String {
             .map_or(f64::NAN, |d| d.mean);
             let _ = writeln!(
                 s,
-                "| {arm} | {m} | {distance:.0} | {:.1} | {:.1} | {:.1} | {:.2} |",
-                e.mean, e.p95, e.max, h.p95
+                "| {arm} | {m} | {} | {distance:.0} | {:.1} | {:.1} | {:.1} | {:.2} |",
+                e.count, e.mean, e.p95, e.max, h.p95
+            );
+        }
+    }
+    if !report.ended.is_empty() {
+        let _ = writeln!(
+            s,
+            "\nDays that stopped early (their points up to there are kept):\n"
+        );
+        for d in &report.ended {
+            let _ = writeln!(
+                s,
+                "- {}, seed {}: in fetch {}: {}",
+                d.arm, d.seed, d.mission, d.reason
             );
         }
     }
@@ -209,7 +238,7 @@ pub fn markdown(report: &Report, command: &str, profiles: &[String], wall_s: f64
     let _ = writeln!(s, "Made with:\n\n```\n{command}\n```\n");
     let _ = writeln!(s, "Profiles layered over `config/default.toml`:\n");
     for p in profiles {
-        let _ = writeln!(s, "- `{p}`");
+        let _ = writeln!(s, "- {p}");
     }
     let _ = writeln!(s, "\n{}", render(report).trim_end());
     let _ = writeln!(
@@ -271,6 +300,7 @@ mod tests {
             },
             missions,
             fixes: Vec::new(),
+            ended: Vec::new(),
         }
     }
 
@@ -288,6 +318,19 @@ mod tests {
             ..report([0.0, 0.0])
         };
         assert!(!empty.verdict().met(), "no figure is no pass");
+        let mut stopped = report([4.0, 9.0]);
+        stopped.ended.push(super::super::EndedDay {
+            arm: Arm::WithFixes,
+            run: 2,
+            seed: 3,
+            mission: 1,
+            reason: "bumper closed".into(),
+        });
+        assert!(
+            !stopped.verdict().met(),
+            "a stopped day with fixes is no pass"
+        );
+        assert!(render(&stopped).contains("- with home fixes, seed 3: in fetch 1: bumper closed"));
     }
 
     #[test]
@@ -297,7 +340,7 @@ mod tests {
         assert_eq!(checkpoints(5), [5]);
         let table = render(&report([4.0, 9.0]));
         assert!(
-            table.contains("| with home fixes | 2 | 0 | 6.5 | 8.8 | 9.0 | 0.50 |"),
+            table.contains("| with home fixes | 2 | 2 | 0 | 6.5 | 8.8 | 9.0 | 0.50 |"),
             "{table}"
         );
         assert!(table.contains("| without fixes | 2 |"), "{table}");
