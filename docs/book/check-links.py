@@ -55,8 +55,8 @@ def read(path):
         return f.read()
 
 
-def prose(text):
-    """The text with fenced code blocks and code spans blanked out, line numbers kept."""
+def prose(text, spans=True):
+    """The text with fenced code blocks (and code spans) blanked out, line numbers kept."""
     out, fence = [], None
     for line in text.split("\n"):
         m = FENCE.match(line)
@@ -70,6 +70,8 @@ def prose(text):
         else:
             out.append(line)
     joined = "\n".join(out)
+    if not spans:
+        return joined
     return CODE_SPAN.sub(lambda m: re.sub(r"[^\n]", " ", m.group(0)), joined)
 
 
@@ -151,7 +153,7 @@ _anchor_cache = {}
 def anchors(path):
     if path not in _anchor_cache:
         ids, seen = set(), {}
-        lines = prose(expand(path)).split("\n")
+        lines = prose(expand(path), spans=False).split("\n")
         for i, line in enumerate(lines):
             title = None
             m = ATX.match(line)
