@@ -1,8 +1,31 @@
-//! A short day of fetch missions on the drift bench's default profiles (calibrated mechanical
-//! errors and random slip), with and without the home fix: odometry alone drifts away from the
-//! truth, the fix brings it back to within the ranging accuracy and keeps the day bounded.
+//! A short day of fetch missions (calibrated mechanical errors and random slip), with and without
+//! the home fix: odometry alone drifts away from the truth, the fix brings it back to within the
+//! ranging accuracy and keeps the day bounded. (The bench's own default is the realistic
+//! simulator, whose day is reported in docs/drift; this test pins the mechanism on a robot whose
+//! drift between two visits home stays within the fix's bounds.)
 
 use bedside::bench::drift::{self, Arm, Options, Report};
+use bedside::settings::Profile;
+
+/// UMBmark's textbook systematic errors, as the mechanical-errors profile gives them, with the
+/// corrections `bedside calibrate umbmark --config config/sim-mechanical-errors.toml` wrote for
+/// them (5 runs each way of the 4 m square): a robot goes on its day calibrated, and the drift a
+/// home fix has to catch is what calibration leaves, plus slip.
+const PROFILES: &[Profile] = &[
+    Profile {
+        name: "config/sim-mechanical-errors.toml",
+        toml: include_str!("../config/sim-mechanical-errors.toml"),
+    },
+    Profile {
+        name: "umbmark-sim-mechanical-errors.toml",
+        toml: "[platform]\nwheel_base_mm = 605.771\n\
+               left_wheel_scale = 0.999051\nright_wheel_scale = 1.000949\n",
+    },
+    Profile {
+        name: "slip.toml",
+        toml: "[sim.slip]\nstddev = 0.05\nseed = 11\n",
+    },
+];
 
 /// Fetches a day: 16 gives four home visits (after every 4) and ends 4 fetches after the last.
 const MISSIONS: u32 = 16;
@@ -17,7 +40,7 @@ const GROWTH_MM: f64 = 15.0;
 
 fn day() -> Report {
     let dir = tempfile::tempdir().expect("temporary directory");
-    let files = drift::write_profiles(dir.path(), drift::DEFAULT_PROFILES).expect("profiles");
+    let files = drift::write_profiles(dir.path(), PROFILES).expect("profiles");
     let env =
         config::Environment::with_prefix("BEDSIDE").source(Some(std::collections::HashMap::new()));
     let config = bedside::BedsideConfig::load_with_env(&files, env).expect("the profiles load");

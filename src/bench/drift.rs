@@ -19,7 +19,7 @@ pub use plot::write_svg;
 pub use summary::{Stats, Verdict, markdown, render};
 
 use crate::backends::open;
-use crate::settings::BedsideConfig;
+use crate::settings::{BedsideConfig, Profile};
 use crate::supervisor::Robot;
 use bedside_mission::mission::DEFAULT_DESTINATION;
 use bedside_mission::{ConfirmBy, Mission, MissionEvent, MissionState};
@@ -31,45 +31,10 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 use tokio::sync::broadcast::error::RecvError;
 
-/// A configuration profile compiled into the binary.
-#[derive(Debug, Clone, Copy)]
-pub struct Profile {
-    /// File name it is written under in the output directory.
-    pub name: &'static str,
-    pub toml: &'static str,
-}
-
-/// A modest random slip on top of the systematic errors: the non-systematic drift a home fix
-/// has to catch, different for every seed.
-const SLIP_TOML: &str = "# Random wheel slip: per 2 ms sub-step, 5 % standard deviation per wheel.\n\
-                         [sim.slip]\nstddev = 0.05\nseed = 11\n";
-
-/// The UMBmark corrections of `config/sim-mechanical-errors.toml`, as written by
-/// `bedside calibrate umbmark --config config/sim-mechanical-errors.toml` (5 runs each way of the
-/// 4 m square). Uncorrected, those errors put the robot 80–130 mm off after a single fetch, and
-/// it touches the bed or a wall within two: a robot goes on its day calibrated, and the drift
-/// the home fix has to catch is what calibration leaves.
-const UMBMARK_TOML: &str = "# UMBmark corrections of sim-mechanical-errors.toml (bedside calibrate umbmark).\n\
-                            [platform]\nwheel_base_mm = 605.771\n\
-                            left_wheel_scale = 0.999051\nright_wheel_scale = 1.000949\n";
-
-/// What the bench layers over the defaults when no `--config` is given: the drift sources the
-/// simulator has (UMBmark's textbook systematic errors, calibrated, and a modest slip). The
-/// simulator's realistic profile, when it lands, belongs in this list.
-pub const DEFAULT_PROFILES: &[Profile] = &[
-    Profile {
-        name: "sim-mechanical-errors.toml",
-        toml: include_str!("../../config/sim-mechanical-errors.toml"),
-    },
-    Profile {
-        name: "umbmark-sim-mechanical-errors.toml",
-        toml: UMBMARK_TOML,
-    },
-    Profile {
-        name: "sim-slip.toml",
-        toml: SLIP_TOML,
-    },
-];
+/// What the bench layers over the defaults when no `--config` is given: the simulator with its
+/// non-systematic error sources (docs/simulator-errors.md), the same robot as the accuracy
+/// bench's.
+pub const DEFAULT_PROFILES: &[Profile] = super::accuracy::DEFAULT_PROFILES;
 
 /// Writes `profiles` into `dir` and returns their paths, in order, to load as `--config` files:
 /// the run then loads exactly as `bedside run` would, environment included, and the files stay
@@ -79,7 +44,8 @@ pub fn write_profiles(dir: &Path, profiles: &[Profile]) -> Result<Vec<PathBuf>, 
     profiles
         .iter()
         .map(|p| {
-            let path = dir.join(p.name);
+            // Written under its file name: the profiles' names are repository paths.
+            let path = dir.join(Path::new(p.name).file_name().unwrap_or(p.name.as_ref()));
             std::fs::write(&path, p.toml)
                 .map_err(|e| DriftError::Io(format!("{}: {e}", path.display())))?;
             Ok(path)
@@ -553,8 +519,7 @@ mod tests {
             .source(Some(std::collections::HashMap::new()));
         let config = BedsideConfig::load_with_env(&files, env).unwrap();
         let sim = config.sim.unwrap();
-        assert_eq!(sim.wheel_base_mm, Some(606.0));
-        assert_eq!(sim.slip.map(|s| s.stddev), Some(0.05));
-        assert_eq!(config.platform.wheel_base_mm, 605.771, "calibrated");
+        assert!(sim.traction.is_some() && sim.tyre.is_some() && sim.floor.is_some());
+        assert!(files[0].ends_with("sim-realistic.toml"), "{files:?}");
     }
 }

@@ -3,24 +3,25 @@
 //! file a user can also layer with `--config`) and never as constants in code.
 
 use crate::ConfigError;
+use crate::settings::Profile;
 use bedside_sim::{LoadSettings, SimSettings, SlipSettings};
 use serde::Deserialize;
 
 /// UMBmark's textbook systematic errors: E_d = 1.002, a wheel base 1 % off.
-pub const MECHANICAL_ERRORS: (&str, &str) = (
-    "config/sim-mechanical-errors.toml",
-    include_str!("../../config/sim-mechanical-errors.toml"),
-);
+pub const MECHANICAL_ERRORS: Profile = Profile {
+    name: "config/sim-mechanical-errors.toml",
+    toml: include_str!("../../config/sim-mechanical-errors.toml"),
+};
 /// Random wheel slip.
-pub const SLIP: (&str, &str) = (
-    "config/sim-slip.toml",
-    include_str!("../../config/sim-slip.toml"),
-);
+pub const SLIP: Profile = Profile {
+    name: "config/sim-slip.toml",
+    toml: include_str!("../../config/sim-slip.toml"),
+};
 /// The paper's asymmetric load on the right wheel.
-pub const ASYMMETRIC_LOAD: (&str, &str) = (
-    "config/sim-asymmetric-load.toml",
-    include_str!("../../config/sim-asymmetric-load.toml"),
-);
+pub const ASYMMETRIC_LOAD: Profile = Profile {
+    name: "config/sim-asymmetric-load.toml",
+    toml: include_str!("../../config/sim-asymmetric-load.toml"),
+};
 
 /// The part of `[sim]` these profiles set; each key present replaces the one it is laid over,
 /// as the configuration's layering would.
@@ -35,18 +36,19 @@ pub struct SimOverlay {
     pub loads: Vec<LoadSettings>,
 }
 
+/// A profile file as these overlays read it: its `[sim]` only.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
-struct Profile {
+struct SimOnly {
     sim: SimOverlay,
 }
 
 impl SimOverlay {
-    /// Reads one of the compiled-in profiles, `(path, text)`.
-    pub fn parse((path, text): (&str, &str)) -> Result<Self, ConfigError> {
-        toml::from_str::<Profile>(text)
+    /// Reads one of the compiled-in profiles.
+    pub fn parse(profile: Profile) -> Result<Self, ConfigError> {
+        toml::from_str::<SimOnly>(profile.toml)
             .map(|p| p.sim)
-            .map_err(|e| ConfigError::Load(format!("{path}: {e}")))
+            .map_err(|e| ConfigError::Load(format!("{}: {e}", profile.name)))
     }
 
     pub fn apply(&self, sim: &mut SimSettings) {
@@ -108,7 +110,11 @@ mod tests {
 
     #[test]
     fn a_bad_profile_is_an_error_naming_the_file_and_key() {
-        let e = SimOverlay::parse(("x.toml", "[sim]\nwheel_bsae_mm = 1.0\n")).unwrap_err();
+        let e = SimOverlay::parse(Profile {
+            name: "x.toml",
+            toml: "[sim]\nwheel_bsae_mm = 1.0\n",
+        })
+        .unwrap_err();
         let text = e.to_string();
         assert!(
             text.contains("x.toml") && text.contains("wheel_bsae_mm"),
