@@ -6,13 +6,8 @@
 //! matters as its latest value — samples, the pose, the safety state, motion status — goes through
 //! `watch`, requests go through `mpsc` with a `oneshot` reply.
 //!
-//! ```text
-//!  counters ─▶ sampler ──watch<Sample>──┬─▶ motion ─▶ motors        (motion: the single motor writer)
-//!                                       ├─▶ odometer ──watch<PoseEstimate>─▶ missions, CLI
-//!                                       └─▶ watchdog ◀─ bumpers
-//!  sampler, motion ──mpsc<Fault>──▶ watchdog ──watch<Safety>──▶ motion (stops first), missions
-//!  missions ──mpsc<Execute{plan}>──▶ motion ──oneshot<outcome>──▶ missions
-//! ```
+//! The data-flow diagram is in the book (`docs/book/src/architecture.md`), the one place it is
+//! kept so it cannot drift from a copy.
 //!
 //! The sampler and the motion stage are one control loop: the sampler calls the motion stage
 //! with each sample before publishing it (sample → step → command is one call chain, with no
