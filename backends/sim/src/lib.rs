@@ -10,11 +10,12 @@
 //! * [`settings`]: the `[sim]` config section and its validation;
 //! * the non-systematic error sources, off unless configured, each seeded from `sim.seed`:
 //!   [`traction`] slip, [`floor`] bumps, [`tyre`] contact-patch wander, gear [`backlash`], motor
-//!   [`spread`], [`encoder`] edge jitter and [`stribeck`] friction;
+//!   [`spread`], [`encoder`] edge jitter, [`stribeck`] friction and the [`castor`]s' swivel;
 //! * [`SimWorld`]: the pure physics, stepped explicitly;
 //! * [`Simulator`]: the world as [`bedside_runtime::hal`] devices on tokio time.
 
 pub mod backlash;
+pub mod castor;
 mod contact;
 mod devices;
 pub mod encoder;

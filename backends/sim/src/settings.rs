@@ -66,6 +66,8 @@ pub struct SimSettings {
     pub encoder: Option<crate::encoder::EncoderSettings>,
     #[serde(default)]
     pub stribeck: Option<crate::stribeck::StribeckSettings>,
+    #[serde(default)]
+    pub castor: Option<crate::castor::CastorSettings>,
 }
 
 fn default_seed() -> u64 {
@@ -263,6 +265,7 @@ impl SimSettings {
             motor_spread: None,
             encoder: None,
             stribeck: None,
+            castor: None,
         }
     }
 
@@ -356,6 +359,9 @@ impl SimSettings {
             s.check(c);
         }
         if let Some(s) = &self.stribeck {
+            s.check(c);
+        }
+        if let Some(s) = &self.castor {
             s.check(c);
         }
     }

@@ -22,6 +22,7 @@ pub(crate) enum Source {
     MotorSpread = 5,
     Encoder = 6,
     Stribeck = 7,
+    Castor = 8,
 }
 
 /// The stream of `source` for `part` (a wheel, or another numbered part of the source, < 16).

@@ -13,6 +13,7 @@
 //! base ([`Tyre`]), and its contact point slips ([`Traction`]) and loses travel at bumps.
 
 use crate::backlash::Backlash;
+use crate::castor::Castors;
 use crate::contact::Obstacles;
 use crate::encoder::Edges;
 use crate::floor::Floor;
@@ -72,6 +73,7 @@ pub struct SimWorld {
     backlash: Option<Backlash>,
     edges: Option<Edges>,
     stribeck: Option<Stribeck>,
+    castors: Option<Castors>,
     /// Each wheel's rolled path (both directions counted) at its effective radius: where it is on
     /// the floor's bumps and the traction's patches.
     wheel_path_mm: WheelPair<f64>,
@@ -136,7 +138,10 @@ impl SimWorld {
             .motor_spread
             .map_or(WheelPair::splat(motor), |s| s.motors(motor, seed));
         let max_extra_friction = settings.floor.map_or(0.0, |f| f.max_load())
-            + settings.stribeck.map_or(0.0, |s| s.max_extra());
+            + settings.stribeck.map_or(0.0, |s| s.max_extra())
+            + settings
+                .castor
+                .map_or(0.0, |c| c.max_load(platform.wheel_base_mm));
         Self {
             step,
             step_decays: motors.map(|m| StepDecay::new(&m, step.as_secs_f64())),
@@ -171,6 +176,9 @@ impl SimWorld {
             backlash: settings.backlash.map(|s| Backlash::new(&s, seed)),
             edges: settings.encoder.map(|s| Edges::new(&s, seed)),
             stribeck: settings.stribeck.map(|s| Stribeck::new(&s, seed)),
+            castors: settings
+                .castor
+                .map(|s| Castors::new(&s, platform.wheel_base_mm, seed)),
             wheel_path_mm: WheelPair::splat(0.0),
             max_extra_friction,
             max_radius_offset_mm: settings.tyre.map_or(0.0, |t| t.max_radius_offset_mm()),
@@ -269,6 +277,12 @@ impl SimWorld {
         }
         self.wheels = next;
         self.pose = pose;
+        if let Some(castors) = &mut self.castors {
+            castors.commit(
+                (travel.left + travel.right) / 2.0,
+                (travel.right - travel.left) / base,
+            );
+        }
         self.clearance_mm = after;
         let centre_mm = ((travel.left + travel.right) / 2.0).abs();
         self.path_mm += centre_mm;
@@ -351,6 +365,19 @@ impl SimWorld {
             for w in Wheel::BOTH {
                 if self.wheels.get(w).speed_rad_s != 0.0 {
                     *friction.get_mut(w) += floor.load(w, *self.wheel_path_mm.get(w));
+                }
+            }
+        }
+        // The castors' forces act along the platform: a drive turning backward is helped by what
+        // loads one turning forward. Like a bump they load only a turning wheel, and with the
+        // other friction they never drive one (the castors only resist the platform's motion).
+        if let Some(castors) = &self.castors {
+            let loads = castors.loads_at(self.wheel_speeds_mm_s());
+            for w in Wheel::BOTH {
+                let speed = self.wheels.get(w).speed_rad_s;
+                if speed != 0.0 {
+                    let f = friction.get_mut(w);
+                    *f = (*f + loads.get(w) * speed.signum()).max(0.0);
                 }
             }
         }

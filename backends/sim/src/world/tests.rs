@@ -358,8 +358,42 @@ fn realistic(seed: u64) -> SimSettings {
             speed_mm_s: 100.0,
             spread: 0.3,
         }),
+        castor: Some(crate::castor::CastorSettings {
+            offset_mm: 350.0,
+            spacing_mm: 400.0,
+            trail_mm: 30.0,
+            swivel_load: 0.05,
+            rolling_load: 0.01,
+            spread: 0.3,
+        }),
         ..golden_settings()
     }
+}
+
+#[test]
+fn castors_left_sideways_by_a_turn_slow_one_wheel_at_the_start_of_a_leg() {
+    // Open loop, equal commands: with the castors as a counter-clockwise turn leaves them, the
+    // outer castor's swivel loads the left wheel for the first ~100 mm and the robot turns left;
+    // with castors already trailing, both wheels see the same rolling friction.
+    let leg = |headings: [f64; 2]| {
+        let mut w = world(&SimSettings {
+            castor: realistic(1)
+                .castor
+                .map(|c| crate::castor::CastorSettings { spread: 0.0, ..c }),
+            ..SimSettings::paper()
+        });
+        w.castors.as_mut().unwrap().set_headings(headings);
+        w.set_command(forward(0.6));
+        w.advance(ms(2000));
+        let c = w.counts();
+        (c.right - c.left, w.true_pose().heading_rad)
+    };
+    let (trailing_e, trailing_theta) = leg([0.0, 0.0]);
+    assert_eq!(trailing_e, 0);
+    assert!(trailing_theta.abs() < 1e-9);
+    let (e, theta) = leg([-2.1, -1.05]);
+    assert!(e >= 2, "{e}");
+    assert!(theta > 0.005, "{theta}");
 }
 
 #[test]
