@@ -21,6 +21,10 @@
 //! requirement ("stop within one sample period of the fault being detectable") allows exactly
 //! that.
 
+// The one module that calls the OS directly (clock_nanosleep, mlockall, SCHED_FIFO, CPU
+// affinity, timer slack): libc's functions are unsafe to call; each block says why it is sound.
+#![allow(unsafe_code)]
+
 use super::sampler::{LoopParts, SamplerCycle, SamplerHandle};
 use crate::timing::LoopKind;
 use std::sync::Arc;
