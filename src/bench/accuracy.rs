@@ -24,10 +24,7 @@ use serde::Serialize;
 /// The profiles the bench layers over the built-in defaults when it is given no `--config`:
 /// the simulator with its non-systematic error sources (docs/simulator-errors.md), compiled in
 /// so the bench measures the same robot from any working directory.
-pub const DEFAULT_PROFILES: &[crate::settings::Profile] = &[crate::settings::Profile {
-    name: "config/sim-realistic.toml",
-    toml: include_str!("../../config/sim-realistic.toml"),
-}];
+pub const DEFAULT_PROFILES: &[crate::settings::Profile] = &[super::profiles::REALISTIC];
 
 /// Runs per experiment by default. An empirical p95 rests on the few runs above it: at 100 runs
 /// there are five (at 30, one or two, and one unlucky seed would move it by its whole excess).

@@ -31,10 +31,14 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 use tokio::sync::broadcast::error::RecvError;
 
-/// What the bench layers over the defaults when no `--config` is given: the simulator with its
-/// non-systematic error sources (docs/simulator-errors.md), the same robot as the accuracy
-/// bench's.
-pub const DEFAULT_PROFILES: &[Profile] = super::accuracy::DEFAULT_PROFILES;
+/// What the bench layers over the defaults when no `--config` is given: the accuracy bench's
+/// realistic robot, calibrated with UMBmark as a builder would before putting it in service
+/// (uncalibrated, its systematic errors take it into the bed or the fridge within a few dozen
+/// fetches even with the home fixes: docs/drift).
+pub const DEFAULT_PROFILES: &[Profile] = &[
+    super::profiles::REALISTIC,
+    super::profiles::REALISTIC_UMBMARK,
+];
 
 /// Writes `profiles` into `dir` and returns their paths, in order, to load as `--config` files:
 /// the run then loads exactly as `bedside run` would, environment included, and the files stay
@@ -521,5 +525,6 @@ mod tests {
         let sim = config.sim.unwrap();
         assert!(sim.traction.is_some() && sim.tyre.is_some() && sim.floor.is_some());
         assert!(files[0].ends_with("sim-realistic.toml"), "{files:?}");
+        assert!(config.platform.left_wheel_scale < 1.0, "calibrated");
     }
 }

@@ -7,6 +7,18 @@ use crate::settings::Profile;
 use bedside_sim::{LoadSettings, SimSettings, SlipSettings};
 use serde::Deserialize;
 
+/// The simulator with its non-systematic error sources and the paper-sized systematic errors
+/// (docs/simulator-errors.md): the benches' default robot.
+pub const REALISTIC: Profile = Profile {
+    name: "config/sim-realistic.toml",
+    toml: include_str!("../../config/sim-realistic.toml"),
+};
+/// The odometry corrections `bedside calibrate umbmark --config config/sim-realistic.toml` wrote
+/// for that robot.
+pub const REALISTIC_UMBMARK: Profile = Profile {
+    name: "config/sim-realistic-umbmark.toml",
+    toml: include_str!("../../config/sim-realistic-umbmark.toml"),
+};
 /// UMBmark's textbook systematic errors: E_d = 1.002, a wheel base 1 % off.
 pub const MECHANICAL_ERRORS: Profile = Profile {
     name: "config/sim-mechanical-errors.toml",
