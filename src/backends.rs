@@ -1,18 +1,28 @@
-//! Choosing a backend for each device role, from `[backend]`.
+//! The backends, and opening the device of every role from `[backend]`.
 //!
 //! Each role is chosen on its own so a robot can mix backends (CAN motor drives with GPIO bumpers,
-//! say). Adding a backend: write a crate under `backends/` that implements the traits of
-//! `bedside_runtime::hal` for the roles it serves, add a variant to
-//! [`BackendName`](crate::settings::BackendName), and open it in [`open`]. The simulator is the default for every role.
+//! say). A backend is described once, by an implementation of [`Backend`]: its name in
+//! `[backend]`, the roles it can serve, how it checks its own configuration section and how it
+//! opens the devices of the roles it was given (together, so that devices sharing a bus or a
+//! world can share it). [`Backends::builtin`] lists the built-in ones; that list is the one
+//! place a new backend is added (the book's "Adding a backend" page has the steps, and
+//! `tests/adding_a_backend.rs` adds one from outside the crate with [`Backends::with`]).
+//! The simulator is the default for every role.
 
-use bedside_runtime::hal::{Bumpers, Joystick, RangeFinders, WheelCounters, WheelMotors};
+mod joystick;
+mod linux;
+mod odrive;
+mod sim;
+
+use bedside_runtime::hal::{Bumpers, HalError, Joystick, RangeFinders, WheelCounters, WheelMotors};
 use bedside_runtime::pose::Pose;
-use bedside_sim::{SimExtras, SimHandle, SimWorld, Simulator};
-use bedside_socketcan::{OdriveDevices, candump::CanLog};
+use bedside_runtime::settings::Checker;
+use bedside_sim::SimHandle;
+use std::future::Future;
 use std::path::Path;
-use std::sync::Arc;
+use std::pin::Pin;
 
-use crate::settings::{BackendName, BedsideConfig, JoystickBackend};
+use crate::settings::{BedsideConfig, Role};
 
 /// The devices the actors run on.
 pub struct Devices {
@@ -26,6 +36,18 @@ pub struct Devices {
 /// Opened backends: the devices, and the simulator's ground truth when it is in use.
 pub struct Opened {
     pub devices: Devices,
+    pub sim: Option<SimHandle>,
+}
+
+/// What one backend opened: a device for each role it was asked for.
+#[derive(Default)]
+pub struct Parts {
+    pub counters: Option<Box<dyn WheelCounters>>,
+    pub motors: Option<Box<dyn WheelMotors>>,
+    pub bumpers: Option<Box<dyn Bumpers>>,
+    pub range_finders: Option<Box<dyn RangeFinders>>,
+    /// The simulator's ground truth; only the simulator sets it, and only when its motors move
+    /// its world (otherwise its truth would say nothing about the robot).
     pub sim: Option<SimHandle>,
 }
 
@@ -43,28 +65,269 @@ pub enum BackendError {
         path: String,
         source: std::io::Error,
     },
-    #[error("the ODrive CAN backend has no bumper inputs: choose another bumper backend")]
-    OdriveBumpers,
     #[error(transparent)]
     Odrive(#[from] bedside_socketcan::OpenError),
-    #[error("the ODrive CAN backend has no range finders: choose another range finder backend")]
-    OdriveRangeFinders,
     #[error("joystick: {0}")]
     Joystick(String),
     #[error("the Linux backend is selected but the configuration has no [linux] section")]
     NoLinuxSection,
     #[error(transparent)]
     Linux(#[from] bedside_linux::OpenError),
+    #[error("unknown backend \"{name}\" for the {role}: the known backends are {known}")]
+    Unknown {
+        name: String,
+        role: Role,
+        known: String,
+    },
+    // Validation refuses this too; a robot without a role's device must not pass silently.
+    #[error("the {backend} backend has no {role}: choose another backend for them")]
+    NotServed { backend: String, role: Role },
+    #[error("the {backend} backend opened no {role} although it was asked for them")]
+    NotOpened { backend: String, role: Role },
+    /// A backend's own failure, for backends that need no variant here.
+    #[error("{backend}: {source}")]
+    Other {
+        backend: &'static str,
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+}
+
+/// The future of [`Backend::connect`].
+pub type Connecting<'a> = Pin<Box<dyn Future<Output = Result<Parts, BackendError>> + Send + 'a>>;
+
+/// One backend, described once: everything the runtime needs to know about it.
+///
+/// `roles` is always the roles `[backend]` gives this backend, in [`Role::ALL`]'s order; the
+/// registry checks that they are among [`Backend::serves`] before opening, and opens each
+/// backend once with all its roles.
+pub trait Backend: Send + Sync {
+    /// Its name in `[backend]`, e.g. `"odrive-can"`.
+    fn name(&self) -> &'static str;
+
+    /// The roles it can serve; `config check` refuses it for any other.
+    fn serves(&self) -> &'static [Role];
+
+    /// Checks its own configuration section. Called for every registered backend, even one no
+    /// role uses (`roles` empty), so that a section present but unused is still checked, and a
+    /// missing section can be reported when `roles` is not empty.
+    fn check(&self, config: &BedsideConfig, roles: &[Role], c: &mut Checker);
+
+    /// Opens the devices of `roles` without waiting (inside a tokio runtime, whose clock a
+    /// simulated backend may start on). A backend that starts up over a bus returns
+    /// [`BackendError::NeedsConnect`] and implements [`Backend::connect`].
+    fn open(&self, config: &BedsideConfig, roles: &[Role]) -> Result<Parts, BackendError>;
+
+    /// Opens the devices of `roles`, waiting for them to start if need be; `bus_log` is where
+    /// to record the bus traffic, for a backend on a bus. By default, [`Backend::open`].
+    fn connect<'a>(
+        &'a self,
+        config: &'a BedsideConfig,
+        roles: &'a [Role],
+        bus_log: Option<&'a Path>,
+    ) -> Connecting<'a> {
+        let _ = bus_log;
+        Box::pin(std::future::ready(self.open(config, roles)))
+    }
+
+    /// Zeroes and disables motor outputs that would stay driving after the process died;
+    /// called on the motors' backend by `bedside outputs-off`. Returns the failures.
+    fn outputs_off(&self, config: &BedsideConfig) -> Vec<HalError> {
+        let _ = config;
+        Vec::new()
+    }
+}
+
+/// The registry of backends `[backend]` can name.
+pub struct Backends {
+    list: Vec<Box<dyn Backend>>,
+}
+
+impl Backends {
+    /// The built-in backends. The simulator comes last: it opens last, so its clock starts once
+    /// the buses of the other backends are up (as the robot's does), not before their startup.
+    pub fn builtin() -> Self {
+        Self {
+            list: vec![
+                Box::new(odrive::OdriveCan),
+                Box::new(linux::Linux),
+                Box::new(sim::Sim),
+            ],
+        }
+    }
+
+    /// These backends and `backend`, which replaces a registered one of the same name.
+    pub fn with(mut self, backend: impl Backend + 'static) -> Self {
+        self.list.retain(|b| b.name() != backend.name());
+        self.list.push(Box::new(backend));
+        self
+    }
+
+    fn find(&self, name: &str) -> Option<&dyn Backend> {
+        self.list
+            .iter()
+            .find(|b| b.name() == name)
+            .map(|b| b.as_ref())
+    }
+
+    /// The names of the backends that serve `role` (any role: `None`), quoted, for messages.
+    fn names(&self, role: Option<Role>) -> String {
+        self.list
+            .iter()
+            .filter(|b| role.is_none_or(|r| b.serves().contains(&r)))
+            .map(|b| format!("\"{}\"", b.name()))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+
+    /// Checks that every role names a registered backend that serves it, then lets every
+    /// backend check its own section.
+    pub fn check(&self, config: &BedsideConfig, c: &mut Checker) {
+        for role in Role::ALL {
+            let name = config.backend.backend(role);
+            let key = format!("backend.{}", role.key());
+            match self.find(name.as_str()) {
+                None => c.invalid(
+                    key,
+                    format!("\"{name}\""),
+                    format!("a known backend: {}", self.names(None)),
+                ),
+                Some(b) if !b.serves().contains(&role) => c.invalid(
+                    key,
+                    format!("\"{name}\""),
+                    format!(
+                        "a backend that serves {role} ({}): \"{name}\" serves {}",
+                        self.names(Some(role)),
+                        describe(b.serves()),
+                    ),
+                ),
+                Some(_) => {}
+            }
+        }
+        for b in &self.list {
+            b.check(config, &config.backend.roles_of(b.name()), c);
+        }
+    }
+
+    /// Every backend a role uses, with its roles, in registration order; an unknown name or a
+    /// role its backend does not serve is an error.
+    fn selected(
+        &self,
+        config: &BedsideConfig,
+    ) -> Result<Vec<(&dyn Backend, Vec<Role>)>, BackendError> {
+        for role in Role::ALL {
+            let name = config.backend.backend(role);
+            match self.find(name.as_str()) {
+                None => {
+                    return Err(BackendError::Unknown {
+                        name: name.to_string(),
+                        role,
+                        known: self.names(None),
+                    });
+                }
+                Some(b) if !b.serves().contains(&role) => {
+                    return Err(BackendError::NotServed {
+                        backend: name.to_string(),
+                        role,
+                    });
+                }
+                Some(_) => {}
+            }
+        }
+        Ok(self
+            .list
+            .iter()
+            .map(|b| (b.as_ref(), config.backend.roles_of(b.name())))
+            .filter(|(_, roles)| !roles.is_empty())
+            .collect())
+    }
+
+    /// Opens every role's backend that opens at once (all but those starting up over a bus,
+    /// which are [`BackendError::NeedsConnect`]). Must be called inside a tokio runtime.
+    pub fn open(&self, config: &BedsideConfig) -> Result<Opened, BackendError> {
+        let mut opened = Vec::new();
+        for (backend, roles) in self.selected(config)? {
+            opened.push((backend.name(), backend.open(config, &roles)?));
+        }
+        assemble(config, opened)
+    }
+
+    /// Opens every role's backend, waiting for those that start up over a bus; `bus_log`
+    /// records their traffic.
+    pub async fn connect(
+        &self,
+        config: &BedsideConfig,
+        bus_log: Option<&Path>,
+    ) -> Result<Opened, BackendError> {
+        let mut opened = Vec::new();
+        for (backend, roles) in self.selected(config)? {
+            opened.push((
+                backend.name(),
+                backend.connect(config, &roles, bus_log).await?,
+            ));
+        }
+        assemble(config, opened)
+    }
+
+    /// [`Backend::outputs_off`] of the motors' backend.
+    pub fn outputs_off(&self, config: &BedsideConfig) -> Vec<HalError> {
+        self.find(config.backend.motors.as_str())
+            .map(|b| b.outputs_off(config))
+            .unwrap_or_default()
+    }
+}
+
+/// "wheel counters and wheel motors".
+fn describe(roles: &[Role]) -> String {
+    let names: Vec<&str> = roles.iter().map(|r| r.describe()).collect();
+    match names.split_last() {
+        Some((last, [])) => last.to_string(),
+        Some((last, rest)) => format!("{} and {last}", rest.join(", ")),
+        None => "nothing".into(),
+    }
+}
+
+/// Hands each role the device its backend opened for it, and opens the joystick.
+fn assemble(
+    config: &BedsideConfig,
+    mut opened: Vec<(&str, Parts)>,
+) -> Result<Opened, BackendError> {
+    Ok(Opened {
+        devices: Devices {
+            counters: take(config, &mut opened, Role::Counters, |p| &mut p.counters)?,
+            motors: take(config, &mut opened, Role::Motors, |p| &mut p.motors)?,
+            bumpers: take(config, &mut opened, Role::Bumpers, |p| &mut p.bumpers)?,
+            range_finders: take(config, &mut opened, Role::RangeFinders, |p| {
+                &mut p.range_finders
+            })?,
+            joystick: joystick::open(config)?,
+        },
+        sim: opened.iter_mut().find_map(|(_, p)| p.sim.take()),
+    })
+}
+
+/// The device `role`'s backend opened for it.
+fn take<T>(
+    config: &BedsideConfig,
+    opened: &mut [(&str, Parts)],
+    role: Role,
+    device: impl Fn(&mut Parts) -> &mut Option<T>,
+) -> Result<T, BackendError> {
+    let name = config.backend.backend(role);
+    opened
+        .iter_mut()
+        .find(|(backend, _)| name == *backend)
+        .and_then(|(_, parts)| device(parts).take())
+        .ok_or_else(|| BackendError::NotOpened {
+            backend: name.to_string(),
+            role,
+        })
 }
 
 /// Zeroes and disables the motor outputs of a backend that would leave them driving after the
 /// process died (the Linux backend's PWM channels or DAC keep their last value); the simulator
 /// dies with the process and the ODrives stop on their own watchdog. Returns the failures.
-pub fn outputs_off(config: &BedsideConfig) -> Vec<bedside_runtime::hal::HalError> {
-    match (config.backend.motors, &config.linux) {
-        (BackendName::Linux, Some(linux)) => bedside_linux::outputs_off(linux),
-        _ => Vec::new(),
-    }
+pub fn outputs_off(config: &BedsideConfig) -> Vec<HalError> {
+    Backends::builtin().outputs_off(config)
 }
 
 /// The pose the robot starts in: the `home` place (validation guarantees it exists).
@@ -76,118 +339,17 @@ pub fn start_pose(config: &BedsideConfig) -> Pose {
         .unwrap_or_default()
 }
 
-/// Opens the backend of every device role that opens at once (the simulator). Must be called
-/// inside a tokio runtime (the simulator starts its clock on tokio time).
+/// Opens the built-in backend of every device role that opens at once (see [`Backends::open`]).
 pub fn open(config: &BedsideConfig) -> Result<Opened, BackendError> {
-    if config.backend.uses_odrive() {
-        return Err(BackendError::NeedsConnect);
-    }
-    assemble(config, None)
+    Backends::builtin().open(config)
 }
 
-/// Opens every device role, including those that start up over a bus (the ODrive axes are
-/// brought into closed-loop control first). `can_log` records every CAN frame, candump-style.
+/// Opens every device role on the built-in backends, including those that start up over a bus
+/// (the ODrive axes are brought into closed-loop control first). `can_log` records every CAN
+/// frame, candump-style.
 pub async fn connect(
     config: &BedsideConfig,
     can_log: Option<&Path>,
 ) -> Result<Opened, BackendError> {
-    let odrive = if config.backend.uses_odrive() {
-        let settings = config
-            .odrive
-            .as_ref()
-            .ok_or(BackendError::NoOdriveSection)?;
-        let log = match can_log {
-            Some(path) => Some(Arc::new(
-                CanLog::create(path, &settings.interface).map_err(|source| {
-                    BackendError::CanLog {
-                        path: path.display().to_string(),
-                        source,
-                    }
-                })?,
-            )),
-            None => None,
-        };
-        Some(bedside_socketcan::open(settings, &config.platform, log).await?)
-    } else {
-        None
-    };
-    assemble(config, odrive)
-}
-
-fn assemble(config: &BedsideConfig, odrive: Option<OdriveDevices>) -> Result<Opened, BackendError> {
-    let sim = if config.backend.uses_sim() {
-        let settings = config.sim.as_ref().ok_or(BackendError::NoSimSection)?;
-        let start = settings
-            .start
-            .map_or_else(|| start_pose(config), |p| p.pose());
-        let world = SimWorld::new(settings, &config.platform, &config.room, start);
-        let extras = SimExtras {
-            ranging: Some(config.ranging.clone()),
-            ranging_noise: settings.ranging,
-            faults: settings.faults.clone(),
-        };
-        Some(Simulator::with_extras(world, extras))
-    } else {
-        None
-    };
-    let sim_device = || sim.as_ref().ok_or(BackendError::NoSimSection);
-    let linux = || config.linux.as_ref().ok_or(BackendError::NoLinuxSection);
-    let (mut odrive_counters, mut odrive_motors) = match odrive {
-        Some(d) => (Some(d.counters), Some(d.motors)),
-        None => (None, None),
-    };
-    let counters: Box<dyn WheelCounters> = match config.backend.counters {
-        BackendName::Sim => Box::new(sim_device()?.counters()),
-        BackendName::OdriveCan => {
-            Box::new(odrive_counters.take().ok_or(BackendError::NeedsConnect)?)
-        }
-        BackendName::Linux => bedside_linux::open_counters(linux()?)?,
-    };
-    let motors: Box<dyn WheelMotors> = match config.backend.motors {
-        BackendName::Sim => Box::new(sim_device()?.motors()),
-        BackendName::OdriveCan => Box::new(odrive_motors.take().ok_or(BackendError::NeedsConnect)?),
-        BackendName::Linux => bedside_linux::open_motors(linux()?)?,
-    };
-    let bumpers: Box<dyn Bumpers> = match config.backend.bumpers {
-        BackendName::Sim => Box::new(sim_device()?.bumpers()),
-        // Validation refuses this too; a bumper-less robot must not pass silently.
-        BackendName::OdriveCan => return Err(BackendError::OdriveBumpers),
-        BackendName::Linux => bedside_linux::open_bumpers(linux()?)?,
-    };
-    let range_finders: Box<dyn RangeFinders> = match config.backend.range_finders {
-        BackendName::Sim => Box::new(sim_device()?.range_finders(Some(&config.ranging))),
-        BackendName::OdriveCan => return Err(BackendError::OdriveRangeFinders),
-        BackendName::Linux => Box::new(bedside_linux::open_range_finders(linux()?)?),
-    };
-    let joystick = match &config.backend.joystick {
-        None => None,
-        Some(JoystickBackend::Script { path }) => Some(script_joystick(path)?),
-        Some(JoystickBackend::Evdev) => {
-            Some(crate::joystick::open_evdev(&config.joystick).map_err(BackendError::Joystick)?)
-        }
-    };
-    // The simulator's ground truth means something only when its motors move its world.
-    let truth = (config.backend.motors == BackendName::Sim)
-        .then(|| sim.as_ref().map(Simulator::handle))
-        .flatten();
-    Ok(Opened {
-        devices: Devices {
-            counters,
-            motors,
-            bumpers,
-            range_finders,
-            joystick,
-        },
-        sim: truth,
-    })
-}
-
-fn script_joystick(path: &str) -> Result<Box<dyn Joystick>, BackendError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| BackendError::Joystick(format!("cannot read {path}: {e}")))?;
-    let events = bedside_runtime::joystick::parse_script(&text)
-        .map_err(|e| BackendError::Joystick(format!("{path}: {e}")))?;
-    Ok(Box::new(bedside_runtime::joystick::ScriptedJoystick::new(
-        events,
-    )))
+    Backends::builtin().connect(config, can_log).await
 }

@@ -63,8 +63,8 @@ fn bus() -> Option<Vcan> {
 /// short dwells so that a fetch and a home take seconds, not a minute.
 fn can_config(iface: &str) -> BedsideConfig {
     let mut c = config();
-    c.backend.counters = bedside::settings::BackendName::OdriveCan;
-    c.backend.motors = bedside::settings::BackendName::OdriveCan;
+    c.backend.counters = bedside::settings::BackendName::from("odrive-can");
+    c.backend.motors = bedside::settings::BackendName::from("odrive-can");
     c.odrive = Some(OdriveSettings {
         interface: iface.to_string(),
         startup_timeout_ms: 2000,

@@ -1,33 +1,103 @@
-//! `[backend]`: which backend serves each device role, and the checks that the chosen
-//! backends' own sections are there and consistent. Configuration only: opening the devices is
-//! `crate::backends`.
+//! `[backend]`: which backend serves each device role. Configuration only: which backends
+//! exist, what each of them checks in its own section and how it opens its devices is
+//! `crate::backends` (its registry also checks that every name here is a backend it knows, for
+//! a role that backend serves).
 
-use bedside_linux::LinuxSettings;
-use bedside_runtime::settings::Checker;
-use bedside_socketcan::OdriveSettings;
 use serde::{Deserialize, Serialize};
+use std::borrow::Cow;
 
-/// A backend that can serve a device role.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum BackendName {
-    /// The physical simulator (`backends/sim`).
-    #[default]
-    Sim,
-    /// ODrive drives over SocketCAN (`backends/socketcan`): wheel counters and motors.
-    OdriveCan,
-    /// Parts on an embedded Linux board (`backends/linux`): LS7366R or counter-subsystem
-    /// counters, PWM or MCP4802 motor outputs, GPIO bumpers; configured in `[linux]`.
-    Linux,
+/// The simulator's name, the default of every role.
+pub(crate) const SIM: &str = "sim";
+
+/// The name of a backend in `[backend]`, e.g. `"odrive-can"`.
+///
+/// A name rather than an enum so that adding a backend is one entry in
+/// `crate::backends::Backends` and nothing here: whether the name is known is checked against
+/// that registry (which lists the known names when it is not), not by the parser.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct BackendName(Cow<'static, str>);
+
+impl BackendName {
+    /// The physical simulator, the default for every role (a configuration without `[backend]`
+    /// must run somewhere harmless).
+    pub const SIM: BackendName = BackendName::new(SIM);
+
+    pub const fn new(name: &'static str) -> Self {
+        Self(Cow::Borrowed(name))
+    }
+
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl Default for BackendName {
+    fn default() -> Self {
+        Self::SIM
+    }
+}
+
+impl From<&'static str> for BackendName {
+    fn from(name: &'static str) -> Self {
+        Self::new(name)
+    }
+}
+
+impl PartialEq<str> for BackendName {
+    fn eq(&self, other: &str) -> bool {
+        self.as_str() == other
+    }
 }
 
 impl std::fmt::Display for BackendName {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            BackendName::Sim => "sim",
-            BackendName::OdriveCan => "odrive-can",
-            BackendName::Linux => "linux",
-        })
+        f.write_str(self.as_str())
+    }
+}
+
+/// A device role that `[backend]` assigns a backend to (the joystick is chosen apart, by
+/// [`JoystickBackend`], because its sources take parameters of their own).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Role {
+    Counters,
+    Motors,
+    Bumpers,
+    RangeFinders,
+}
+
+impl Role {
+    pub const ALL: [Role; 4] = [
+        Role::Counters,
+        Role::Motors,
+        Role::Bumpers,
+        Role::RangeFinders,
+    ];
+
+    /// Its key in `[backend]`.
+    pub fn key(self) -> &'static str {
+        match self {
+            Role::Counters => "counters",
+            Role::Motors => "motors",
+            Role::Bumpers => "bumpers",
+            Role::RangeFinders => "range_finders",
+        }
+    }
+
+    /// Its name in messages.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Role::Counters => "wheel counters",
+            Role::Motors => "wheel motors",
+            Role::Bumpers => "bumpers",
+            Role::RangeFinders => "range finders",
+        }
+    }
+}
+
+impl std::fmt::Display for Role {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.describe())
     }
 }
 
@@ -60,103 +130,50 @@ pub enum JoystickBackend {
 }
 
 impl BackendSettings {
+    /// The backend chosen for `role`.
+    pub fn backend(&self, role: Role) -> &BackendName {
+        match role {
+            Role::Counters => &self.counters,
+            Role::Motors => &self.motors,
+            Role::Bumpers => &self.bumpers,
+            Role::RangeFinders => &self.range_finders,
+        }
+    }
+
+    /// The roles `[backend]` gives to the backend called `name`, in [`Role::ALL`]'s order.
+    pub fn roles_of(&self, name: &str) -> Vec<Role> {
+        Role::ALL
+            .into_iter()
+            .filter(|&role| self.backend(role) == name)
+            .collect()
+    }
+
     pub fn uses_sim(&self) -> bool {
-        [self.counters, self.motors, self.bumpers, self.range_finders].contains(&BackendName::Sim)
+        !self.roles_of(SIM).is_empty()
     }
 
-    /// Whether a role runs on real time and a real bus (no paused clock, no `--fast`).
-    pub fn uses_odrive(&self) -> bool {
-        [self.counters, self.motors, self.bumpers].contains(&BackendName::OdriveCan)
-    }
-
-    /// Whether a role uses the embedded Linux backend.
-    pub fn uses_linux(&self) -> bool {
-        [self.counters, self.motors, self.bumpers, self.range_finders].contains(&BackendName::Linux)
-    }
-
-    /// Range finders on the Linux backend need `[linux.range_finders]`, one IIO device per sensor
-    /// mount of `[ranging]` (the mounts say where each sits; the IIO list says which device it is).
-    pub fn check_linux_range_finders(
-        &self,
-        linux: Option<&LinuxSettings>,
-        mounts: usize,
-        c: &mut Checker,
-    ) {
-        if self.range_finders != BackendName::Linux {
-            return;
-        }
-        match linux.and_then(|l| l.range_finders.as_ref()) {
-            None => c.invalid(
-                "linux.range_finders",
-                "(missing)",
-                "a [linux.range_finders] section: backend.range_finders is \"linux\"",
-            ),
-            Some(r) if r.sensors.len() != mounts => c.invalid(
-                "linux.range_finders.sensors",
-                format!("{} device(s)", r.sensors.len()),
-                format!("one IIO device per mount in ranging.sensors ({mounts})"),
-            ),
-            Some(_) => {}
-        }
-    }
-
-    /// Whether a role runs on real hardware, which needs real time (no `--fast`).
+    /// Whether a role runs on real hardware, which needs real time (no `--fast`): every
+    /// backend but the simulator drives something outside the process.
     pub fn uses_hardware(&self) -> bool {
-        self.uses_odrive() || self.uses_linux()
+        Role::ALL
+            .into_iter()
+            .any(|role| *self.backend(role) != BackendName::SIM)
     }
+}
 
-    /// The Linux backend needs its `[linux]` section, with a subsection for each role it serves.
-    pub fn check_linux(&self, linux: Option<&LinuxSettings>, c: &mut Checker) {
-        let roles = bedside_linux::settings::Roles {
-            counters: self.counters == BackendName::Linux,
-            motors: self.motors == BackendName::Linux,
-            bumpers: self.bumpers == BackendName::Linux,
-        };
-        match linux {
-            Some(settings) => settings.check(roles, c),
-            None if self.uses_linux() => c.invalid(
-                "linux",
-                "(missing)",
-                "a [linux] section: a device role uses the Linux backend",
-            ),
-            None => {}
-        }
-    }
+#[cfg(test)]
+mod tests {
+    use super::*;
 
-    /// The ODrive backend serves counters and motors together (one bus task owns both axes),
-    /// and needs its `[odrive]` section.
-    pub fn check_odrive(&self, odrive: Option<&OdriveSettings>, c: &mut Checker) {
-        if !self.uses_odrive() {
-            return;
-        }
-        if self.range_finders == BackendName::OdriveCan {
-            c.invalid(
-                "backend.range_finders",
-                "\"odrive-can\"",
-                "a range finder backend (\"sim\"): ODrive drives have no range finders",
-            );
-        }
-        if self.bumpers == BackendName::OdriveCan {
-            c.invalid(
-                "backend.bumpers",
-                "\"odrive-can\"",
-                "a bumper backend (\"sim\"): ODrive drives have no bumper inputs",
-            );
-        }
-        if self.counters != self.motors {
-            c.invalid(
-                "backend.counters",
-                format!("\"{}\"", self.counters),
-                "the same backend as backend.motors when either is \"odrive-can\"",
-            );
-        }
-        match odrive {
-            Some(settings) => settings.check(c),
-            None => c.invalid(
-                "odrive",
-                "(missing)",
-                "an [odrive] section: a device role uses the ODrive CAN backend",
-            ),
-        }
+    #[test]
+    fn any_name_parses_and_the_simulator_is_the_default() {
+        let s: BackendSettings =
+            toml::from_str("motors = \"odrive-can\"\nbumpers = \"toy\"").unwrap();
+        assert_eq!(s.counters, BackendName::SIM);
+        assert_eq!(s.roles_of("odrive-can"), [Role::Motors]);
+        assert_eq!(s.roles_of("toy"), [Role::Bumpers]);
+        assert_eq!(s.roles_of("sim"), [Role::Counters, Role::RangeFinders]);
+        assert!(s.uses_sim() && s.uses_hardware());
+        assert!(!BackendSettings::default().uses_hardware());
     }
 }

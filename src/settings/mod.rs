@@ -14,9 +14,11 @@
 //! and exits with code 2 before anything is started.
 
 use crate::api::ApiSettings;
+use crate::backends::Backends;
 mod backend;
 
-pub use backend::{BackendName, BackendSettings, JoystickBackend};
+pub(crate) use backend::SIM;
+pub use backend::{BackendName, BackendSettings, JoystickBackend, Role};
 use bedside_linux::LinuxSettings;
 use bedside_mission::{MissionSettings, RouteSettings};
 use bedside_runtime::settings::{
@@ -166,8 +168,14 @@ impl BedsideConfig {
         Ok(config)
     }
 
-    /// Checks every section and their agreement with each other.
+    /// Checks every section and their agreement with each other, with the built-in backends.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        self.validate_with(&Backends::builtin())
+    }
+
+    /// As [`BedsideConfig::validate`], with `backends` checking `[backend]` and the backends'
+    /// own sections (a registry with a backend added, as `tests/adding_a_backend.rs` does).
+    pub fn validate_with(&self, backends: &Backends) -> Result<(), ConfigError> {
         let mut c = Checker::new();
         self.platform.check(&mut c);
         self.sampler.check(&mut c);
@@ -206,25 +214,7 @@ impl BedsideConfig {
                 ),
             );
         }
-        match (&self.sim, self.backend.uses_sim()) {
-            (Some(sim), _) => {
-                sim.check(&self.room, &mut c);
-                sim.check_with_platform(&self.platform, &self.room, &mut c);
-            }
-            (None, true) => c.invalid(
-                "sim",
-                "(missing)",
-                "a [sim] section: a device role uses the simulator",
-            ),
-            (None, false) => {}
-        }
-        self.backend.check_odrive(self.odrive.as_ref(), &mut c);
-        self.backend.check_linux(self.linux.as_ref(), &mut c);
-        self.backend.check_linux_range_finders(
-            self.linux.as_ref(),
-            self.ranging.sensors.len(),
-            &mut c,
-        );
+        backends.check(self, &mut c);
         c.into_result().map_err(ConfigError::Invalid)
     }
 

@@ -1,0 +1,28 @@
+//! The joystick, chosen apart from the other roles by `[backend] joystick` because each of its
+//! sources takes parameters of its own.
+
+use bedside_runtime::hal::Joystick;
+
+use super::BackendError;
+use crate::settings::{BedsideConfig, JoystickBackend};
+
+/// The configured joystick, if any.
+pub fn open(config: &BedsideConfig) -> Result<Option<Box<dyn Joystick>>, BackendError> {
+    Ok(match &config.backend.joystick {
+        None => None,
+        Some(JoystickBackend::Script { path }) => Some(script(path)?),
+        Some(JoystickBackend::Evdev) => {
+            Some(crate::joystick::open_evdev(&config.joystick).map_err(BackendError::Joystick)?)
+        }
+    })
+}
+
+fn script(path: &str) -> Result<Box<dyn Joystick>, BackendError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| BackendError::Joystick(format!("cannot read {path}: {e}")))?;
+    let events = bedside_runtime::joystick::parse_script(&text)
+        .map_err(|e| BackendError::Joystick(format!("{path}: {e}")))?;
+    Ok(Box::new(bedside_runtime::joystick::ScriptedJoystick::new(
+        events,
+    )))
+}
