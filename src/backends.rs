@@ -137,6 +137,9 @@ pub trait Backend: Send + Sync {
     }
 }
 
+/// A backend some roles use, and those roles.
+type Selected<'a> = (&'a dyn Backend, Vec<Role>);
+
 /// The registry of backends `[backend]` can name.
 pub struct Backends {
     list: Vec<Box<dyn Backend>>,
@@ -210,10 +213,7 @@ impl Backends {
 
     /// Every backend a role uses, with its roles, in registration order; an unknown name or a
     /// role its backend does not serve is an error.
-    fn selected(
-        &self,
-        config: &BedsideConfig,
-    ) -> Result<Vec<(&dyn Backend, Vec<Role>)>, BackendError> {
+    fn selected(&self, config: &BedsideConfig) -> Result<Vec<Selected<'_>>, BackendError> {
         for role in Role::ALL {
             let name = config.backend.backend(role);
             match self.find(name.as_str()) {
