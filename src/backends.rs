@@ -146,8 +146,9 @@ pub struct Backends {
 }
 
 impl Backends {
-    /// The built-in backends. The simulator comes last: it opens last, so its clock starts once
-    /// the buses of the other backends are up (as the robot's does), not before their startup.
+    /// The built-in backends. The simulator comes last because backends open in this order and
+    /// its time zero is when it opens: its scheduled faults count from when the robot is about
+    /// to start, not from before an ODrive startup of up to seconds.
     pub fn builtin() -> Self {
         Self {
             list: vec![
