@@ -55,34 +55,57 @@ pub fn decode_count(bytes: [u8; 4]) -> u32 {
     u32::from_be_bytes(bytes)
 }
 
-fn spi_error<E: embedded_hal::spi::Error>(wheel: Wheel, what: &str, e: E) -> HalError {
-    HalError::new(
-        DeviceRole::Counters,
-        BACKEND,
-        ErrorKind::Io,
-        format!("{wheel} LS7366R: SPI {what} failed: {:?}", e.kind()),
-    )
+/// What went wrong with one chip. Generic over the SPI bus's error, as embedded-hal drivers
+/// are, so a caller gets the bus's own error back (spidev's, a mock's) to match on, rather than
+/// a formatted string of it. `E` need not be a `std::error::Error` (embedded-hal only asks for
+/// `Debug`), so it is reached by matching `Bus`, not through `source()`.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum Error<E: std::fmt::Debug> {
+    /// An SPI transaction failed.
+    #[error("SPI transaction failed: {0:?}")]
+    Bus(E),
+    /// A mode register read back something other than what was just written: no chip answers
+    /// on this chip select (MISO floating reads 0xff or 0x00).
+    #[error(
+        "{register} reads back {read:#04x} after writing {wrote:#04x}: \
+         is the chip wired and powered, and on this chip select?"
+    )]
+    ReadBack {
+        register: &'static str,
+        wrote: u8,
+        read: u8,
+    },
+}
+
+/// The runtime's view of a chip error: `what` the pair was doing with which wheel's chip.
+fn hal_error<E: embedded_hal::spi::Error>(wheel: Wheel, what: &str, e: Error<E>) -> HalError {
+    let (kind, message) = match e {
+        Error::Bus(bus) => (
+            ErrorKind::Io,
+            format!("{wheel} LS7366R: SPI {what} failed: {:?}", bus.kind()),
+        ),
+        e @ Error::ReadBack { .. } => (ErrorKind::NotConnected, format!("{wheel} LS7366R: {e}")),
+    };
+    HalError::new(DeviceRole::Counters, BACKEND, kind, message)
 }
 
 /// One LS7366R.
 pub struct Ls7366r<S> {
     spi: S,
-    wheel: Wheel,
 }
 
 impl<S: SpiDevice> Ls7366r<S> {
-    pub fn new(spi: S, wheel: Wheel) -> Self {
-        Self { spi, wheel }
+    pub fn new(spi: S) -> Self {
+        Self { spi }
     }
 
     /// Configures ×4 free-running 4-byte counting, reads the mode registers back (a missing or
     /// unpowered chip reads back something else, and is reported instead of counting zeros) and
     /// clears the counter and status.
-    pub fn init(&mut self) -> HalResult<()> {
-        let wheel = self.wheel;
+    pub fn init(&mut self) -> Result<(), Error<S::Error>> {
         let write = |spi: &mut S, bytes: &[u8]| {
             spi.transaction(&mut [Operation::Write(bytes)])
-                .map_err(|e| spi_error(wheel, "write", e))
+                .map_err(Error::Bus)
         };
         write(&mut self.spi, &[ir::WR_MDR0, MDR0_X4_FREE_RUNNING])?;
         write(&mut self.spi, &[ir::WR_MDR1, MDR1_FOUR_BYTES])?;
@@ -93,18 +116,13 @@ impl<S: SpiDevice> Ls7366r<S> {
             let mut got = [0u8; 1];
             self.spi
                 .transaction(&mut [Operation::Write(&[instruction]), Operation::Read(&mut got)])
-                .map_err(|e| spi_error(wheel, "read", e))?;
+                .map_err(Error::Bus)?;
             if got[0] != expected {
-                return Err(HalError::new(
-                    DeviceRole::Counters,
-                    BACKEND,
-                    ErrorKind::NotConnected,
-                    format!(
-                        "{wheel} LS7366R: {name} reads back {:#04x} after writing {expected:#04x}: \
-                         is the chip wired and powered, and on this chip select?",
-                        got[0]
-                    ),
-                ));
+                return Err(Error::ReadBack {
+                    register: name,
+                    wrote: expected,
+                    read: got[0],
+                });
             }
         }
         write(&mut self.spi, &[ir::CLR_CNTR])?;
@@ -112,18 +130,18 @@ impl<S: SpiDevice> Ls7366r<S> {
     }
 
     /// Copies CNTR into OTR (one one-byte transaction).
-    pub fn latch(&mut self) -> HalResult<()> {
+    pub fn latch(&mut self) -> Result<(), Error<S::Error>> {
         self.spi
             .transaction(&mut [Operation::Write(&[ir::LOAD_OTR])])
-            .map_err(|e| spi_error(self.wheel, "latch", e))
+            .map_err(Error::Bus)
     }
 
     /// Shifts out the latched OTR.
-    pub fn read_latched(&mut self) -> HalResult<u32> {
+    pub fn read_latched(&mut self) -> Result<u32, Error<S::Error>> {
         let mut bytes = [0u8; 4];
         self.spi
             .transaction(&mut [Operation::Write(&[ir::RD_OTR]), Operation::Read(&mut bytes)])
-            .map_err(|e| spi_error(self.wheel, "read", e))?;
+            .map_err(Error::Bus)?;
         Ok(decode_count(bytes))
     }
 }
@@ -136,7 +154,8 @@ pub struct PairSample {
     pub skew: Duration,
 }
 
-/// The two wheels' chips, read as a pair.
+/// The two wheels' chips, read as a pair: where a chip's [`Error`] becomes the runtime's
+/// [`HalError`], naming the wheel and the step.
 pub struct Ls7366rPair<S> {
     chips: WheelPair<Ls7366r<S>>,
 }
@@ -144,29 +163,41 @@ pub struct Ls7366rPair<S> {
 impl<S: SpiDevice> Ls7366rPair<S> {
     pub fn new(left: S, right: S) -> Self {
         Self {
-            chips: WheelPair::new(
-                Ls7366r::new(left, Wheel::Left),
-                Ls7366r::new(right, Wheel::Right),
-            ),
+            chips: WheelPair::new(Ls7366r::new(left), Ls7366r::new(right)),
         }
     }
 
     pub fn init(&mut self) -> HalResult<()> {
-        self.chips.left.init()?;
-        self.chips.right.init()
+        for wheel in Wheel::BOTH {
+            self.chips
+                .get_mut(wheel)
+                .init()
+                .map_err(|e| hal_error(wheel, "init", e))?;
+        }
+        Ok(())
     }
 
     /// Latches both counters back to back (nothing between the two LOAD OTR transactions), then
     /// shifts both out.
     pub fn sample(&mut self) -> HalResult<PairSample> {
-        self.chips.left.latch()?;
+        let chips = &mut self.chips;
+        let mut latch = |wheel| {
+            chips
+                .get_mut(wheel)
+                .latch()
+                .map_err(|e| hal_error(wheel, "latch", e))
+        };
+        latch(Wheel::Left)?;
         let left_latched = std::time::Instant::now();
-        self.chips.right.latch()?;
+        latch(Wheel::Right)?;
         let skew = left_latched.elapsed();
-        let raw = WheelPair::new(
-            self.chips.left.read_latched()?,
-            self.chips.right.read_latched()?,
-        );
+        let mut read = |wheel| {
+            chips
+                .get_mut(wheel)
+                .read_latched()
+                .map_err(|e| hal_error(wheel, "read", e))
+        };
+        let raw = WheelPair::new(read(Wheel::Left)?, read(Wheel::Right)?);
         Ok(PairSample { raw, skew })
     }
 }
@@ -297,7 +328,7 @@ mod tests {
     #[test]
     fn init_writes_the_modes_reads_them_back_and_clears() {
         let mut spi = Mock::new(&init_transactions(0x03));
-        Ls7366r::new(spi.clone(), Wheel::Left).init().unwrap();
+        Ls7366r::new(spi.clone()).init().unwrap();
         spi.done();
     }
 
@@ -305,14 +336,30 @@ mod tests {
     fn a_chip_that_does_not_read_back_its_mode_is_not_connected() {
         // MISO floating high: MDR0 reads 0xFF.
         let mut spi = Mock::new(&init_transactions(0xFF));
-        let err = Ls7366r::new(spi.clone(), Wheel::Right).init().unwrap_err();
+        let err = Ls7366r::new(spi.clone()).init().unwrap_err();
+        assert_eq!(
+            err,
+            Error::ReadBack {
+                register: "MDR0",
+                wrote: 0x03,
+                read: 0xFF
+            }
+        );
+        spi.done();
+        // The pair reports it as the runtime's NotConnected, naming the wheel.
+        let mut left = Mock::new(&init_transactions(0x03));
+        let mut right = Mock::new(&init_transactions(0xFF));
+        let err = Ls7366rPair::new(left.clone(), right.clone())
+            .init()
+            .unwrap_err();
         assert_eq!(err.kind, ErrorKind::NotConnected);
         assert_eq!(err.role, DeviceRole::Counters);
         assert!(
             err.message.contains("right LS7366R: MDR0 reads back 0xff"),
             "{err}"
         );
-        spi.done();
+        left.done();
+        right.done();
     }
 
     #[test]
@@ -355,23 +402,49 @@ mod tests {
     }
 
     #[test]
+    fn a_bus_failure_comes_back_as_the_bus_error_itself() {
+        let mut chip = Ls7366r::new(Failing);
+        assert_eq!(
+            chip.latch(),
+            Err(Error::Bus(embedded_hal::spi::ErrorKind::Other))
+        );
+        assert_eq!(
+            chip.read_latched(),
+            Err(Error::Bus(embedded_hal::spi::ErrorKind::Other))
+        );
+    }
+
+    #[test]
     fn an_spi_failure_is_an_io_error_naming_the_wheel() {
-        let mut spi = Mock::new(&[
-            T::transaction_start(),
-            T::write_vec(vec![0xE8]),
-            T::transaction_end(),
-        ]);
-        // The mock errors on any transaction it was not told about; a failing bus is an Io error.
-        let mut chip = Ls7366r::new(Failing, Wheel::Left);
-        let err = chip.latch().unwrap_err();
+        let mut left = Mock::new(&latch());
+        // A failing bus on the right chip: the pair's error is Io and names the wheel and step.
+        let err = Ls7366rPair::new(Either::Mock(left.clone()), Either::Failing)
+            .sample()
+            .unwrap_err();
         assert_eq!(err.kind, ErrorKind::Io);
         assert!(
-            err.message.contains("left LS7366R: SPI latch failed"),
+            err.message
+                .contains("right LS7366R: SPI latch failed: Other"),
             "{err}"
         );
-        let mut ok = Ls7366r::new(spi.clone(), Wheel::Left);
-        ok.latch().unwrap();
-        spi.done();
+        left.done();
+    }
+
+    /// A pair needs one device type for both chips: a mock, or one that always fails.
+    enum Either {
+        Mock(Mock<u8>),
+        Failing,
+    }
+    impl embedded_hal::spi::ErrorType for Either {
+        type Error = embedded_hal::spi::ErrorKind;
+    }
+    impl SpiDevice for Either {
+        fn transaction(&mut self, ops: &mut [Operation<'_, u8>]) -> Result<(), Self::Error> {
+            match self {
+                Either::Mock(m) => m.transaction(ops),
+                Either::Failing => Failing.transaction(ops),
+            }
+        }
     }
 
     /// An SPI device whose every transfer fails, as spidev does when the controller errors.

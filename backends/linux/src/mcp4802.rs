@@ -53,6 +53,14 @@ pub fn code(magnitude: f64) -> u8 {
     quantise(magnitude, 255) as u8
 }
 
+/// A failed write, keeping the SPI bus's own error (embedded-hal drivers are generic over it;
+/// it need not be a `std::error::Error`, so it is reached by matching, not through `source()`).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum Error<E: std::fmt::Debug> {
+    #[error("SPI write failed: {0:?}")]
+    Bus(E),
+}
+
 /// Both motors' speed voltages from one MCP4802.
 pub struct Mcp4802<S> {
     spi: S,
@@ -72,24 +80,30 @@ impl<S: SpiDevice + Send> Mcp4802<S> {
         Ok(dac)
     }
 
-    fn write(&mut self, wheel: Wheel, active: bool, code: u8) -> HalResult<()> {
+    /// Writes one wheel's channel.
+    pub fn write(&mut self, wheel: Wheel, active: bool, code: u8) -> Result<(), Error<S::Error>> {
         let w = word(*self.channels.get(wheel), self.gain, active, code);
         self.spi
             .transaction(&mut [Operation::Write(&w.to_be_bytes())])
-            .map_err(|e| {
-                HalError::new(
-                    DeviceRole::Motors,
-                    BACKEND,
-                    ErrorKind::Io,
-                    format!("MCP4802 {wheel} channel: SPI write failed: {:?}", e.kind()),
-                )
-            })
+            .map_err(Error::Bus)
     }
 
-    /// Writes both wheels even when the first write fails; returns the first error.
+    /// Writes both wheels even when the first write fails; returns the first error, as the
+    /// runtime's [`HalError`] naming the wheel.
     fn write_both(&mut self, active: bool, codes: WheelPair<u8>) -> HalResult<()> {
-        let left = self.write(Wheel::Left, active, codes.left);
-        let right = self.write(Wheel::Right, active, codes.right);
+        let mut write = |wheel| {
+            self.write(wheel, active, *codes.get(wheel))
+                .map_err(|Error::Bus(e)| {
+                    HalError::new(
+                        DeviceRole::Motors,
+                        BACKEND,
+                        ErrorKind::Io,
+                        format!("MCP4802 {wheel} channel: SPI write failed: {:?}", e.kind()),
+                    )
+                })
+        };
+        let left = write(Wheel::Left);
+        let right = write(Wheel::Right);
         left.and(right)
     }
 }
@@ -160,6 +174,36 @@ mod tests {
         .unwrap();
         dac.set(WheelPair::new(1.0, 0.25)).unwrap();
         spi.done();
+    }
+
+    #[test]
+    fn a_bus_failure_comes_back_as_the_bus_error_and_as_an_io_error_naming_the_wheel() {
+        use embedded_hal::spi::ErrorKind as Bus;
+        // Built in place: `new` would fail on its first write.
+        let mut dac = Mcp4802 {
+            spi: Failing,
+            channels: WheelPair::new(DacChannel::A, DacChannel::B),
+            gain: Gain::X1,
+        };
+        assert_eq!(dac.write(Wheel::Left, true, 0), Err(Error::Bus(Bus::Other)));
+        let err = dac.set(WheelPair::splat(0.5)).unwrap_err();
+        assert_eq!(err.kind, ErrorKind::Io);
+        assert!(
+            err.message
+                .contains("MCP4802 left channel: SPI write failed: Other"),
+            "{err}"
+        );
+    }
+
+    /// An SPI device whose every transfer fails.
+    struct Failing;
+    impl embedded_hal::spi::ErrorType for Failing {
+        type Error = embedded_hal::spi::ErrorKind;
+    }
+    impl SpiDevice for Failing {
+        fn transaction(&mut self, _: &mut [Operation<'_, u8>]) -> Result<(), Self::Error> {
+            Err(embedded_hal::spi::ErrorKind::Other)
+        }
     }
 
     #[test]
