@@ -83,7 +83,10 @@ async fn urgent_missions_run_before_normal_ones() {
     let cleared = robot.missions.clear_finished().await.unwrap();
     assert_eq!(cleared, vec![MissionId(1), MissionId(2), MissionId(3)]);
     assert!(robot.missions.list().await.unwrap().is_empty());
-    assert_eq!(robot.missions.submit(go("shelf")).await, Ok(MissionId(4)));
+    assert_eq!(
+        robot.missions.submit(go("shelf")).await.unwrap(),
+        MissionId(4)
+    );
     robot.shutdown().await;
 }
 
@@ -132,8 +135,8 @@ async fn a_fetch_waits_for_its_load_until_it_is_confirmed() {
     );
     let unload = waits_for(&mut events);
     assert_eq!(
-        robot.missions.confirm(id, None).await,
-        Ok(Confirmation::Load)
+        robot.missions.confirm(id, None).await.unwrap(),
+        Confirmation::Load
     );
     assert_eq!(unload.await, Confirmation::Unload);
     assert!(

@@ -1,5 +1,6 @@
 //! Missions and the steps they are made of.
 
+use crate::store::StoreError;
 use bedside_runtime::Pose;
 use bedside_runtime::settings::{PlaceSettings, Places};
 use serde::{Deserialize, Serialize};
@@ -142,7 +143,7 @@ impl MissionState {
 }
 
 /// Why a mission was refused or did not complete.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[derive(Debug, thiserror::Error)]
 pub enum MissionError {
     #[error("unknown place `{name}` (known places: {known})")]
     UnknownPlace { name: String, known: String },
@@ -161,7 +162,7 @@ pub enum MissionError {
     #[error("{0}")]
     PositionUnknown(String),
     #[error("the mission store failed: {0}")]
-    Storage(String),
+    Storage(#[from] StoreError),
     #[error("the mission queue is not running")]
     Stopped,
 }
@@ -319,7 +320,11 @@ mod tests {
             from: "shelf".into(),
             to: None,
         };
-        assert_eq!(m.steps(&places()), Err(MissionError::EmptyItem));
+        let refused = m.steps(&places());
+        assert!(
+            matches!(refused, Err(MissionError::EmptyItem)),
+            "{refused:?}"
+        );
     }
 
     #[test]

@@ -137,12 +137,11 @@ pub fn spawn_mission_queue(
     odometer: OdometerHandle,
     links: QueueLinks,
 ) -> Result<(MissionHandle, JoinHandle<()>), MissionError> {
-    let storage = |e: crate::store::StoreError| MissionError::Storage(e.to_string());
     let mut store = store;
-    let stored = store.load().map_err(storage)?;
+    let stored = store.load()?;
     let (book, interrupted) = MissionBook::restore(stored.records);
     for record in &interrupted {
-        store.update(record).map_err(storage)?;
+        store.update(record)?;
     }
     let restored = Restored {
         missions: book.records().len(),
@@ -324,7 +323,7 @@ impl QueueActor {
                         self.book = cleared;
                         Ok(ids)
                     }
-                    Err(e) => Err(MissionError::Storage(e.to_string())),
+                    Err(e) => Err(MissionError::Storage(e)),
                 };
                 let _ = reply.send(answer);
             }
@@ -343,10 +342,7 @@ impl QueueActor {
         let mut record = MissionRecord::new(MissionId(self.next_id), mission, priority);
         record.inserted_by_policy = inserted_by_policy;
         let stored = record.clone();
-        self.store
-            .run(move |s| s.insert(&stored))
-            .await
-            .map_err(|e| MissionError::Storage(e.to_string()))?;
+        self.store.run(move |s| s.insert(&stored)).await?;
         self.next_id += 1;
         self.book.push(record.clone());
         let _ = self.events.send(MissionEvent::Queued {

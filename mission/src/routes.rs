@@ -365,11 +365,10 @@ mod tests {
         let attic = Mission::GoTo {
             target: Target::Place("attic".into()),
         };
-        assert_eq!(
-            map.check(&attic, &places()),
-            Err(MissionError::Unreachable {
-                place: "attic".into()
-            })
+        let refused = map.check(&attic, &places());
+        assert!(
+            matches!(&refused, Err(MissionError::Unreachable { place }) if place == "attic"),
+            "{refused:?}"
         );
         assert!(
             map.route(pose_of("home"), pose_of("attic"), "attic")
@@ -380,10 +379,10 @@ mod tests {
             from: "shelf".into(),
             to: None,
         };
-        assert_eq!(map.check(&fetch, &places()), Ok(()));
+        map.check(&fetch, &places()).unwrap();
 
         let direct = RouteMap::new(&places(), &RouteSettings::default());
-        assert_eq!(direct.check(&attic, &places()), Ok(()));
+        direct.check(&attic, &places()).unwrap();
         let route = direct
             .route(pose_of("home"), pose_of("attic"), "attic")
             .unwrap();

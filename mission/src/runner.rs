@@ -11,7 +11,7 @@ use crate::routes::RouteMap;
 use crate::settings::ConfirmBy;
 use bedside_runtime::actors::motion::{MotionError, MotionEvent};
 use bedside_runtime::actors::navigator::{DriveOutcome, Navigator};
-use bedside_runtime::actors::relocaliser::{Prior, RelocaliserHandle};
+use bedside_runtime::actors::relocaliser::{FixError, Prior, RelocaliserHandle};
 use bedside_runtime::arrival::OffTarget;
 use bedside_runtime::planner::Goal;
 use bedside_runtime::pose::Pose;
@@ -22,13 +22,16 @@ use tokio::sync::{broadcast, mpsc, watch};
 /// Why a run ended early.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) enum RunFailure {
-    /// A step failed (a bumper, a fault, no route): the mission failed.
+    /// A step failed (a bumper, a fault, no route): the mission failed. Text, not the step's
+    /// error: it is the mission record's failure reason as stored and served, put in words
+    /// where the step's context (which drive, which place) is known, and the failures it covers
+    /// (a motion error, a route refusal, an off-target miss) share no type.
     Failed(String),
     /// The motors were halted under it — the runtime is shutting down — during this step: the
     /// mission did not fail, it was interrupted.
     Halted { during: String },
     /// Re-localisation failed: the robot is lost.
-    Lost(String),
+    Lost(FixError),
 }
 
 /// What a finished run reports.
@@ -115,7 +118,7 @@ impl StepRunner {
                         relocaliser
                             .relocalise(Prior::Odometry)
                             .await
-                            .map_err(|e| RunFailure::Lost(e.to_string()))?;
+                            .map_err(RunFailure::Lost)?;
                     }
                 }
             }

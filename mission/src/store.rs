@@ -80,7 +80,7 @@ impl AsyncStore {
         });
         match task.await {
             Ok(result) => result,
-            Err(e) => Err(StoreError::new("the store task failed", e.to_string())),
+            Err(e) => Err(StoreError::new("the store task failed", e)),
         }
     }
 }

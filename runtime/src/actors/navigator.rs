@@ -85,6 +85,8 @@ impl Navigator {
             self.odometer.pose(),
             std::slice::from_ref(goal),
         )
+        // Text for now: `src/bench/mod.rs` (owned by the bench work) builds `Plan` from a
+        // string too; make the variant `Plan(#[source] PlanError)` together with it.
         .map_err(|e| MotionError::Plan(e.to_string()))?;
         self.motion.execute(plan).await
     }

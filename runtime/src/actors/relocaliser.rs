@@ -55,6 +55,8 @@ pub enum FixError {
     NotAtRest,
     #[error("no range finders are configured")]
     NoRangeFinders,
+    /// The motion error as text: `FixError` is serialised for the status stream and
+    /// `MotionError` has no serialised form.
     #[error("turning to a view failed: {0}")]
     Turn(String),
     #[error(transparent)]
