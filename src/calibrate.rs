@@ -8,6 +8,7 @@
 use crate::bench::{Scenario, ScenarioError, Strategy};
 use crate::settings::BedsideConfig;
 use crate::{ConfigError, Robot};
+use bedside_runtime::actors::motion::MotionError;
 use bedside_runtime::actors::navigator::Navigator;
 use bedside_runtime::planner::Goal;
 use bedside_runtime::pose::Pose;
@@ -48,8 +49,27 @@ pub enum CalibrateError {
     Scenario(#[from] ScenarioError),
     #[error(transparent)]
     Umbmark(#[from] UmbmarkError),
+    #[error(
+        "without --manual the test needs the simulator's ground truth; on a real robot use --manual"
+    )]
+    NeedsGroundTruth,
+    #[error("cannot write {}: {source}", .path.display())]
+    Write {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("{0}")]
-    Io(String),
+    Io(#[from] std::io::Error),
+    /// Standard input closed while a run waited for the operator.
+    #[error("input ended")]
+    InputEnded,
+    #[error(transparent)]
+    Open(#[from] crate::backends::BackendError),
+    #[error(transparent)]
+    Start(#[from] crate::StartError),
+    #[error("the run failed: {0}")]
+    Run(#[source] MotionError),
 }
 
 /// The square of one UMBmark run: start at `start` heading +x, four corners, back on the start
@@ -171,9 +191,7 @@ pub fn umbmark(args: &UmbmarkArgs) -> Result<(), CalibrateError> {
         umbmark_manual(&config, args.side_mm, args.runs)?
     } else {
         if config.sim.is_none() || !config.backend.uses_sim() {
-            return Err(CalibrateError::Io(
-                "without --manual the test needs the simulator's ground truth; on a real robot use --manual".into(),
-            ));
+            return Err(CalibrateError::NeedsGroundTruth);
         }
         umbmark_on_sim(&config, args.side_mm, args.runs)?
     };
@@ -195,8 +213,12 @@ pub fn umbmark(args: &UmbmarkArgs) -> Result<(), CalibrateError> {
         config.platform.left_wheel_scale * corrections.left_scale,
         config.platform.right_wheel_scale * corrections.right_scale,
     );
-    std::fs::write(&args.out, profile(&config, &result, &corrections))
-        .map_err(|e| CalibrateError::Io(format!("cannot write {}: {e}", args.out.display())))?;
+    std::fs::write(&args.out, profile(&config, &result, &corrections)).map_err(|source| {
+        CalibrateError::Write {
+            path: args.out.clone(),
+            source,
+        }
+    })?;
     println!("corrections written to {}", args.out.display());
     if args.verify && !args.manual {
         let mut corrected = config.clone();
@@ -217,8 +239,7 @@ pub fn umbmark(args: &UmbmarkArgs) -> Result<(), CalibrateError> {
 fn umbmark_manual(config: &BedsideConfig, side: f64, runs: u32) -> Result<Umbmark, CalibrateError> {
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
-        .build()
-        .map_err(|e| CalibrateError::Io(e.to_string()))?;
+        .build()?;
     let stdin = std::io::stdin();
     let mut lines = stdin.lock().lines();
     let mut collect = |clockwise: bool| -> Result<Vec<ReturnError>, CalibrateError> {
@@ -233,10 +254,7 @@ fn umbmark_manual(config: &BedsideConfig, side: f64, runs: u32) -> Result<Umbmar
                 "run {run}/{runs} {way}: place the robot on the start mark heading along +x (the square turns {}), then press Enter",
                 if clockwise { "right" } else { "left" }
             );
-            lines
-                .next()
-                .ok_or_else(|| CalibrateError::Io("input ended".into()))?
-                .map_err(|e| CalibrateError::Io(e.to_string()))?;
+            lines.next().ok_or(CalibrateError::InputEnded)??;
             runtime.block_on(drive_square(config, side, clockwise))?;
             errors.push(ask_return_error(&mut lines)?);
         }
@@ -252,10 +270,8 @@ async fn drive_square(
     side: f64,
     clockwise: bool,
 ) -> Result<(), CalibrateError> {
-    let opened = crate::open(config).map_err(|e| CalibrateError::Io(e.to_string()))?;
-    let robot = Robot::start(config, opened.devices)
-        .await
-        .map_err(|e| CalibrateError::Io(e.to_string()))?;
+    let opened = crate::open(config)?;
+    let robot = Robot::start(config, opened.devices).await?;
     let start = robot.odometer.pose();
     let navigator = Navigator {
         geometry: config.platform.geometry(),
@@ -266,9 +282,7 @@ async fn drive_square(
     let goals = square(Pose::new(start.x_mm, start.y_mm, 0.0), side, clockwise);
     let result = navigator.drive(&goals).await;
     robot.shutdown().await;
-    result
-        .map(|_| ())
-        .map_err(|e| CalibrateError::Io(format!("the run failed: {e}")))
+    result.map(|_| ()).map_err(CalibrateError::Run)
 }
 
 /// Asks until it gets two finite numbers.
@@ -278,10 +292,7 @@ fn ask_return_error(
     loop {
         print!("measured return error, true minus start mark, x y in mm (e.g. `-12.5 30`): ");
         let _ = std::io::stdout().flush();
-        let line = lines
-            .next()
-            .ok_or_else(|| CalibrateError::Io("input ended".into()))?
-            .map_err(|e| CalibrateError::Io(e.to_string()))?;
+        let line = lines.next().ok_or(CalibrateError::InputEnded)??;
         match parse_return_error(&line) {
             Ok(e) => return Ok(e),
             Err(why) => println!("{why}; try again"),

@@ -7,10 +7,17 @@ use std::time::Duration;
 /// Why a command did not get its answer.
 #[derive(Debug, thiserror::Error)]
 pub enum ClientError {
-    #[error("cannot reach the runtime at {url}: {message} (is `bedside run --serve` running?)")]
-    Unreachable { url: String, message: String },
+    #[error("cannot reach the runtime at {url}: {source} (is `bedside run --serve` running?)")]
+    Unreachable {
+        url: String,
+        #[source]
+        source: ureq::Error,
+    },
     #[error("{status}: {message}")]
     Refused { status: u16, message: String },
+    #[error("the runtime's answer could not be read: {0}")]
+    Unreadable(#[source] ureq::Error),
+    /// The answer's text (not an error of another type: what came back is the news).
     #[error("the runtime answered something that is not JSON: {0}")]
     BadAnswer(String),
 }
@@ -63,15 +70,15 @@ impl Client {
         url: &str,
         sent: Result<ureq::http::Response<ureq::Body>, ureq::Error>,
     ) -> Result<Value, ClientError> {
-        let mut response = sent.map_err(|e| ClientError::Unreachable {
+        let mut response = sent.map_err(|source| ClientError::Unreachable {
             url: url.to_string(),
-            message: e.to_string(),
+            source,
         })?;
         let status = response.status().as_u16();
         let text = response
             .body_mut()
             .read_to_string()
-            .map_err(|e| ClientError::BadAnswer(e.to_string()))?;
+            .map_err(ClientError::Unreadable)?;
         let value: Value =
             serde_json::from_str(&text).map_err(|_| ClientError::BadAnswer(text.clone()))?;
         if (200..300).contains(&status) {

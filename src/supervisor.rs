@@ -16,10 +16,13 @@
 
 use crate::backends::{Devices, start_pose};
 use crate::settings::BedsideConfig;
-use bedside_mission::{MissionHandle, MissionStore, QueueConfig, QueueLinks, spawn_mission_queue};
+use bedside_mission::{
+    MissionError, MissionHandle, MissionStore, QueueConfig, QueueLinks, StoreError,
+    spawn_mission_queue,
+};
 use bedside_runtime::actors::condition_channel;
 use bedside_runtime::actors::control_thread::{
-    ControlThread, RealtimeOptions, spawn_control_thread,
+    ControlThread, RealtimeOptions, SpawnError, spawn_control_thread,
 };
 use bedside_runtime::actors::modes::{ModeHandle, ModeWiring, spawn_modes};
 use bedside_runtime::actors::motion::{self, MotionChecks, MotionHandle};
@@ -66,17 +69,21 @@ pub struct Robot {
 }
 
 /// Why the robot did not start.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[derive(Debug, thiserror::Error)]
 pub enum StartError {
     #[error("no counter sample within {waited_ms} ms{}", .fault.as_ref().map(|f| format!(" ({f})")).unwrap_or_default())]
     NoSamples {
         waited_ms: u64,
         fault: Option<String>,
     },
+    /// The mission database could not be opened.
     #[error("the mission queue did not start: {0}")]
-    Missions(String),
-    #[error("{0}")]
-    ControlThread(String),
+    MissionStore(#[source] StoreError),
+    /// The queue refused to start on what the database held.
+    #[error("the mission queue did not start: {0}")]
+    Missions(#[source] MissionError),
+    #[error(transparent)]
+    ControlThread(#[from] SpawnError),
 }
 
 /// How the robot stopped.
@@ -102,7 +109,7 @@ impl Robot {
                 MissionStore::in_memory()
             }
         }
-        .map_err(|e| StartError::Missions(e.to_string()))?;
+        .map_err(StartError::MissionStore)?;
         let robot = Self::spawn(config, devices, store).await?;
         let bound = config.sampler.period() * config.watchdog.stale_after_periods;
         let mut estimate = robot.odometer.subscribe();
@@ -201,9 +208,7 @@ impl Robot {
                     cpu: config.sampler.cpu,
                     wake_ahead: Duration::from_micros(config.sampler.wake_ahead_us),
                 };
-                let spawned = spawn_control_thread(parts, options)
-                    .await
-                    .map_err(|e| StartError::ControlThread(e.to_string()))?;
+                let spawned = spawn_control_thread(parts, options).await?;
                 track(&mut actors, "control thread", spawned.thread_task);
                 (spawned.sampler, Some(spawned.thread))
             }
@@ -259,7 +264,7 @@ impl Robot {
                     if let Some(thread) = control_thread {
                         join_control_thread(thread).await;
                     }
-                    return Err(StartError::Missions(e.to_string()));
+                    return Err(StartError::Missions(e));
                 }
             };
         track(&mut actors, "missions", task);

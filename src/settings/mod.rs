@@ -86,6 +86,15 @@ fn yes() -> bool {
 /// Why a configuration was not accepted.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
+    /// The layers could not be read or did not deserialise (a missing file, bad TOML, a value
+    /// of the wrong type).
+    #[error("cannot read the configuration: {0}")]
+    Read(#[from] config::ConfigError),
+    /// A profile's own `inherit_defaults` is there but not a boolean.
+    #[error("cannot read the configuration: inherit_defaults: {0}")]
+    InheritDefaults(#[source] config::ConfigError),
+    /// A load failure already in words. Kept as text because `src/bench/profiles.rs` (owned by
+    /// the bench work) builds it from a `toml` error; move that to a typed variant with it.
     #[error("cannot read the configuration: {0}")]
     Load(String),
     #[error(
@@ -151,17 +160,14 @@ impl BedsideConfig {
                     .required(true),
             );
         }
-        let layered = builder
-            .add_source(env)
-            .build()
-            .map_err(|e| ConfigError::Load(e.to_string()))?;
-        let config: BedsideConfig = layered.try_deserialize().map_err(|e| {
-            let text = e.to_string();
-            match missing_field(&text) {
-                Some(section) if !inherit => ConfigError::MissingSection(section),
-                _ => ConfigError::Load(text),
-            }
-        })?;
+        let layered = builder.add_source(env).build()?;
+        let config: BedsideConfig =
+            layered
+                .try_deserialize()
+                .map_err(|e| match missing_field(&e.to_string()) {
+                    Some(section) if !inherit => ConfigError::MissingSection(section),
+                    _ => ConfigError::Read(e),
+                })?;
         config.validate()?;
         Ok(config)
     }
@@ -240,12 +246,11 @@ impl BedsideConfig {
 fn inherits_defaults(path: &Path) -> Result<bool, ConfigError> {
     let own = Config::builder()
         .add_source(File::from(path).format(FileFormat::Toml).required(true))
-        .build()
-        .map_err(|e| ConfigError::Load(e.to_string()))?;
+        .build()?;
     match own.get_bool("inherit_defaults") {
         Ok(flag) => Ok(flag),
         Err(config::ConfigError::NotFound(_)) => Ok(true),
-        Err(e) => Err(ConfigError::Load(format!("inherit_defaults: {e}"))),
+        Err(e) => Err(ConfigError::InheritDefaults(e)),
     }
 }
 
@@ -261,4 +266,45 @@ fn missing_field(message: &str) -> Option<String> {
         }
     }
     None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::error::Error as _;
+    use std::io::Write as _;
+
+    fn load(files: &[PathBuf]) -> Result<BedsideConfig, ConfigError> {
+        BedsideConfig::load_with_env(files, Environment::with_prefix("BEDSIDE_TEST_NONE"))
+    }
+
+    /// The `config` crate's error is kept, not flattened: a caller can match it and walk the
+    /// chain, and the message still reads as before.
+    #[test]
+    fn a_file_that_cannot_be_read_keeps_the_config_crates_error_as_its_source() {
+        let missing = PathBuf::from("/nonexistent/bedside.toml");
+        let err = load(&[missing]).unwrap_err();
+        assert!(matches!(err, ConfigError::Read(_)), "{err:?}");
+        assert!(
+            err.to_string()
+                .starts_with("cannot read the configuration: "),
+            "{err}"
+        );
+        let source = err.source().expect("a source");
+        assert!(source.downcast_ref::<config::ConfigError>().is_some());
+    }
+
+    #[test]
+    fn an_inherit_defaults_that_is_not_a_boolean_is_refused_with_its_cause() {
+        let mut file = tempfile::NamedTempFile::new().unwrap();
+        writeln!(file, "inherit_defaults = [1, 2]").unwrap();
+        let err = load(&[file.path().to_path_buf()]).unwrap_err();
+        assert!(matches!(err, ConfigError::InheritDefaults(_)), "{err:?}");
+        assert!(
+            err.to_string()
+                .starts_with("cannot read the configuration: inherit_defaults: "),
+            "{err}"
+        );
+        assert!(err.source().is_some());
+    }
 }
