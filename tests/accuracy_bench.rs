@@ -174,6 +174,10 @@ fn markdown_output_holds_the_table_and_the_command_that_made_it() {
         out_dir.to_str().unwrap(),
         "--markdown",
         md.to_str().unwrap(),
+        // The error-free simulator, where every target is met: this test is about the page, and
+        // the exit code must be 0 for it (the default robot misses one target, docs/accuracy).
+        "--config",
+        concat!(env!("CARGO_MANIFEST_DIR"), "/config/default.toml"),
     ];
     let out = bedside(&args);
     let all = text(&out);
