@@ -178,20 +178,7 @@ mod tests {
     use super::*;
 
     fn settings() -> JoystickSettings {
-        JoystickSettings {
-            device: None,
-            forward_axis: 1,
-            turn_axis: 0,
-            invert_forward: true,
-            invert_turn: true,
-            deadman_button: 311,
-            at_home_button: 304,
-            reset_button: 307,
-            release_button: 305,
-            dead_zone: 0.1,
-            max_speed_mm_s: 200.0,
-            max_turn_deg_s: 30.0,
-        }
+        crate::settings::joystick::tests::defaults()
     }
 
     #[test]

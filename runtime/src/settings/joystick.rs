@@ -84,12 +84,12 @@ impl JoystickSettings {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::settings::tests::refused;
 
     /// `config/default.toml`'s `[joystick]`.
-    fn defaults() -> JoystickSettings {
+    pub(crate) fn defaults() -> JoystickSettings {
         JoystickSettings {
             device: None,
             forward_axis: 1,

@@ -8,7 +8,7 @@
 mod checker;
 mod controller;
 mod home;
-mod joystick;
+pub(crate) mod joystick;
 mod navigation;
 mod places;
 mod platform;
