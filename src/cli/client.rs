@@ -124,7 +124,7 @@ pub fn run(target: &Target, call: Call) -> ExitCode {
     let client = Client::new(&address, config.api.token().map(str::to_string));
     match ask(&client, call) {
         Ok(text) => {
-            crate::say!("{text}");
+            say!("{text}");
             ExitCode::SUCCESS
         }
         Err(e) => {

@@ -1,0 +1,161 @@
+//! The start of a run: everything between the parsed configuration and the first event.
+
+use super::signals::ShutdownSignals;
+use crate::cli::{EXIT_CONFIG, EXIT_FAILED};
+use bedside::{BedsideConfig, Robot, api};
+use bedside_mission::{MissionEvent, MissionId, QueueState};
+use bedside_sim::SimHandle;
+use std::collections::BTreeSet;
+use std::path::Path;
+use std::process::ExitCode;
+use tokio::sync::broadcast;
+
+/// A robot that is running, and what the rest of the run needs of its start.
+pub struct Started {
+    pub signals: ShutdownSignals,
+    pub robot: Robot,
+    /// The simulator, if the robot runs on one: the report shows its true pose.
+    pub sim: Option<SimHandle>,
+    /// Subscribed before the startup missions were queued, so none of their events is missed.
+    pub mission_events: broadcast::Receiver<MissionEvent>,
+    /// The startup missions this run queued; without `--serve` it ends when they have finished.
+    pub expected: BTreeSet<MissionId>,
+    /// The API server, with `--serve`.
+    pub api: Option<ApiServer>,
+}
+
+/// The API served in a task, and the way to stop it.
+pub struct ApiServer {
+    pub stop: tokio::sync::oneshot::Sender<()>,
+    pub task: tokio::task::JoinHandle<std::io::Result<()>>,
+}
+
+/// Starts a run: listens for the signals, opens the devices, starts the robot, queues the
+/// startup missions (unless the database restored a queue), prints the banner and, with `serve`,
+/// starts the API. On failure it has printed why, stopped what it started, and returns the exit
+/// code: 2 if the backends cannot be opened, 1 otherwise.
+pub async fn start(
+    config: &BedsideConfig,
+    serve: bool,
+    can_log: Option<&Path>,
+) -> Result<Started, ExitCode> {
+    // Before anything can move (see `signals`).
+    let signals = match ShutdownSignals::listen() {
+        Ok(signals) => signals,
+        Err(e) => {
+            eprintln!(
+                "cannot listen for SIGINT and SIGTERM: {e}; not starting a robot that a signal could not stop"
+            );
+            return Err(ExitCode::from(EXIT_FAILED));
+        }
+    };
+    let opened = match bedside::backends::connect(config, can_log).await {
+        Ok(opened) => opened,
+        Err(e) => {
+            eprintln!("cannot open the backends: {e}");
+            return Err(ExitCode::from(EXIT_CONFIG));
+        }
+    };
+    let sim = opened.sim;
+    let robot = match Robot::start(config, opened.devices).await {
+        Ok(robot) => robot,
+        Err(e) => {
+            eprintln!("the robot did not start: {e}");
+            return Err(ExitCode::from(EXIT_FAILED));
+        }
+    };
+    let mission_events = robot.missions.subscribe();
+    let expected = queue_startup_missions(config, &robot).await;
+    print_banner(config, &robot, sim.is_some()).await;
+
+    let api = if serve {
+        match start_api(config, &robot).await {
+            Ok(started) => Some(started),
+            Err(message) => {
+                eprintln!("{message}");
+                robot.shutdown().await;
+                return Err(ExitCode::from(EXIT_FAILED));
+            }
+        }
+    } else {
+        None
+    };
+    Ok(Started {
+        signals,
+        robot,
+        sim,
+        mission_events,
+        expected,
+        api,
+    })
+}
+
+/// Reports what the database restored and, on a fresh queue only, queues the configuration's
+/// startup missions: a restored queue is this robot's, and queuing them again would repeat them.
+async fn queue_startup_missions(config: &BedsideConfig, robot: &Robot) -> BTreeSet<MissionId> {
+    let restored = robot.missions.restored().clone();
+    if restored.missions > 0 {
+        say!(
+            "restored {} mission(s) from the database",
+            restored.missions
+        );
+    }
+    for id in &restored.interrupted {
+        say!("mission {id} was active when the runtime stopped: interrupted");
+    }
+    let mut expected = BTreeSet::new();
+    if restored.is_fresh() {
+        for mission in &config.missions.startup {
+            match robot.missions.submit(mission.clone()).await {
+                Ok(id) => {
+                    expected.insert(id);
+                }
+                Err(e) => eprintln!("startup mission `{mission}` refused: {e}"),
+            }
+        }
+    } else if !config.missions.startup.is_empty() {
+        say!("startup missions not queued: the database already holds this robot's queue");
+    }
+    expected
+}
+
+/// The lines that say what is running: mode, backend, queue length, where the missions are kept
+/// and whether the queue is paused.
+async fn print_banner(config: &BedsideConfig, robot: &Robot, on_sim: bool) {
+    let queued = match robot.missions.list().await {
+        Ok(list) => list.iter().filter(|r| !r.state.is_finished()).count(),
+        Err(_) => 0,
+    };
+    say!(
+        "bedside: {} on {} — {queued} mission(s) queued",
+        config.controller.mode,
+        if on_sim { "the simulator" } else { "hardware" },
+    );
+    match &config.missions.database {
+        Some(path) => say!("missions kept in {}", path.display()),
+        None => say!(
+            "missions kept in memory only (set missions.database to keep them across a restart)"
+        ),
+    }
+    if let QueueState::Paused { reason } = robot.missions.state() {
+        say!("queue paused: {reason}");
+    }
+}
+
+/// Binds the API and serves it in a task; prints the readiness line the tests wait for.
+async fn start_api(config: &BedsideConfig, robot: &Robot) -> Result<ApiServer, String> {
+    let listener = api::bind(&config.api)
+        .await
+        .map_err(|e| format!("cannot listen on {}: {e}", config.api.listen))?;
+    let addr = listener
+        .local_addr()
+        .map_err(|e| format!("cannot read the listening address: {e}"))?;
+    let state = api::ApiState::new(robot, config.platform.mm_per_pulse);
+    let router = api::router(state, &config.api);
+    let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(api::serve(listener, router, async move {
+        let _ = stop_rx.await;
+    }));
+    say!("api: listening on http://{addr}");
+    Ok(ApiServer { stop, task })
+}
