@@ -1,0 +1,100 @@
+//! `bedside bench`: the benchmarks on the simulator, their progress bars, and the files they
+//! write. The benches themselves are in the library (`bedside::bench`); this is their command line.
+
+mod accuracy;
+mod drift;
+mod gains;
+mod timing;
+
+use clap::Subcommand;
+use std::process::ExitCode;
+
+#[derive(Subcommand)]
+pub enum BenchCommand {
+    /// The paper's accuracy experiments as a Monte Carlo bench of one robot: every experiment
+    /// run N times with different seeds per controller and setup; table, CSV, JSON, Markdown and
+    /// SVG plots. Exits 1 if the cross-coupled PI controller misses a target, 2 on bad
+    /// configuration.
+    Accuracy(accuracy::AccuracyArgs),
+    /// The gain sweep the defaults were chosen from (cross-coupled PI and independent loops).
+    Gains {
+        /// Sample period in milliseconds (the settings are physical: the same grid at any period).
+        #[arg(long, default_value_t = 50)]
+        period_ms: u64,
+    },
+    /// The control loop on the wall clock: lateness, sample → command latency and CPU of both
+    /// loop implementations, idle and with a CPU hog on the other core.
+    Timing {
+        /// Sample period: `50ms` (the paper) or `1ms` (a modern drive), any whole milliseconds.
+        #[arg(long, default_value = "50ms", value_parser = parse_period)]
+        period: std::time::Duration,
+        /// Measured seconds per run.
+        #[arg(long, default_value_t = 5.0, value_parser = parse_seconds)]
+        seconds: f64,
+        /// Runs per implementation and condition (the figures are medians over them).
+        #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=50))]
+        runs: u32,
+        /// SCHED_FIFO priority of the dedicated thread (0: normal scheduling; needs
+        /// CAP_SYS_NICE, falls back with a warning).
+        #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u8).range(0..=99))]
+        priority: u8,
+        /// The dedicated thread wakes this many µs before each deadline, then sleeps the rest
+        /// (`[sampler] wake_ahead_us`; 0: straight to the deadline). Less than the period.
+        #[arg(long, default_value_t = 0)]
+        wake_ahead_us: u64,
+    },
+    /// How many times faster than real time the simulator runs an hour of missions (paused clock).
+    SimSpeed {
+        /// Simulated minutes of missions.
+        #[arg(long, default_value_t = 60, value_parser = clap::value_parser!(u64).range(1..=1440))]
+        minutes: u64,
+    },
+    /// Odometry drift over a day of fetch missions, with and without the home re-localisation:
+    /// the true pose error after each mission and before and after each fix; table, CSV, SVG.
+    /// Exits 1 if the p95 error at the day's end with fixes is over 10 mm.
+    Drift(drift::DriftArgs),
+}
+
+/// `50ms`, `1ms` or a bare number of milliseconds, 1 to 1000 (what `[sampler] period_ms` allows).
+fn parse_period(text: &str) -> Result<std::time::Duration, String> {
+    let digits = text.trim().strip_suffix("ms").unwrap_or(text.trim());
+    match digits.parse::<u64>() {
+        Ok(ms) if (1..=1000).contains(&ms) => Ok(std::time::Duration::from_millis(ms)),
+        _ => Err(format!(
+            "`{text}` is not a period: expected whole milliseconds from 1 to 1000, e.g. 50ms or 1ms"
+        )),
+    }
+}
+
+/// Seconds from 0.5 to 3600, as `bench timing --seconds` takes them.
+fn parse_seconds(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(s) if s.is_finite() && (0.5..=3600.0).contains(&s) => Ok(s),
+        _ => Err(format!("`{text}`: expected seconds from 0.5 to 3600")),
+    }
+}
+
+/// Runs the bench `command` names.
+pub fn main(command: BenchCommand) -> ExitCode {
+    match command {
+        BenchCommand::Accuracy(args) => accuracy::main(args),
+        BenchCommand::Gains { period_ms } => gains::main(period_ms),
+        BenchCommand::Timing {
+            period,
+            seconds,
+            runs,
+            priority,
+            wake_ahead_us,
+        } => timing::main(bedside::bench::timing::Options {
+            period,
+            seconds,
+            runs: runs as usize,
+            priority,
+            wake_ahead_us,
+        }),
+        BenchCommand::SimSpeed { minutes } => {
+            timing::sim_speed(std::time::Duration::from_secs(minutes * 60))
+        }
+        BenchCommand::Drift(args) => drift::main(&args),
+    }
+}
