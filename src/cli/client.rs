@@ -106,16 +106,15 @@ pub enum Call {
     ReleaseManual,
 }
 
-const EXIT_REFUSED: u8 = 1;
-const EXIT_CONFIG: u8 = 2;
+/// The runtime refused the request or could not be reached.
+const EXIT_REFUSED: u8 = super::EXIT_FAILED;
 
+/// Makes `call` to the runtime `target` names and prints its answer; exits 2 on a bad
+/// configuration, 1 if the runtime refused or could not be reached.
 pub fn run(target: &Target, call: Call) -> ExitCode {
     let config = match BedsideConfig::load(&target.config) {
         Ok(config) => config,
-        Err(e) => {
-            eprintln!("{e}");
-            return ExitCode::from(EXIT_CONFIG);
-        }
+        Err(e) => return super::config_error(&e),
     };
     let address = target
         .api

@@ -1,6 +1,6 @@
 //! `bedside joystick`: joystick tools (the recorder itself is `bedside::joystick::record`).
 
-use super::{EXIT_CONFIG, EXIT_FAILED};
+use super::{EXIT_FAILED, config_error};
 use bedside::BedsideConfig;
 use clap::Subcommand;
 use std::path::{Path, PathBuf};
@@ -38,10 +38,7 @@ pub fn main(command: JoystickCommand) -> ExitCode {
 fn record(files: &[PathBuf], device: Option<String>, out: Option<&Path>) -> ExitCode {
     let mut config = match BedsideConfig::load(files) {
         Ok(config) => config,
-        Err(e) => {
-            eprintln!("{e}");
-            return ExitCode::from(EXIT_CONFIG);
-        }
+        Err(e) => return config_error(&e),
     };
     if device.is_some() {
         config.joystick.device = device;
