@@ -46,19 +46,12 @@ pub fn main(args: &DriftArgs) -> ExitCode {
         quick,
     } = args;
     let (markdown, quick) = (markdown.as_deref(), *quick);
-    let built_in = files.is_empty();
-    let files = if built_in {
-        match drift::write_profiles(&out.join("profiles"), drift::DEFAULT_PROFILES) {
-            Ok(files) => files,
-            Err(e) => {
-                eprintln!("{e}");
-                return ExitCode::from(EXIT_FAILED);
-            }
-        }
+    let built_in: &[bedside::settings::Profile] = if files.is_empty() {
+        drift::DEFAULT_PROFILES
     } else {
-        files.to_vec()
+        &[]
     };
-    let config = match BedsideConfig::load(&files) {
+    let config = match BedsideConfig::load_with_profiles(built_in, files) {
         Ok(config) => config,
         Err(e) => return config_error(&e),
     };
@@ -91,14 +84,10 @@ pub fn main(args: &DriftArgs) -> ExitCode {
     let written = drift::write_outputs(out, &report).and_then(|written| match markdown {
         Some(path) => {
             let command: Vec<String> = std::env::args().collect();
-            let origin = if built_in {
-                " (built in: `bench::drift::DEFAULT_PROFILES`, written there)"
-            } else {
-                ""
-            };
-            let profiles: Vec<String> = files
+            let profiles: Vec<String> = built_in
                 .iter()
-                .map(|f| format!("`{}`{origin}", f.display()))
+                .map(|p| format!("`{}` (built in: `bench::drift::DEFAULT_PROFILES`)", p.name))
+                .chain(files.iter().map(|f| format!("`{}`", f.display())))
                 .collect();
             let page = drift::markdown(&report, &command.join(" "), &profiles, wall_s);
             std::fs::write(path, page)
