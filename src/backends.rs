@@ -22,7 +22,7 @@ use std::future::Future;
 use std::path::Path;
 use std::pin::Pin;
 
-use crate::settings::{BedsideConfig, Role};
+use crate::settings::{BedsideSettings, Role};
 
 /// The devices the actors run on.
 pub struct Devices {
@@ -110,18 +110,18 @@ pub trait Backend: Send + Sync {
     /// Checks its own configuration section. Called for every registered backend, even one no
     /// role uses (`roles` empty), so that a section present but unused is still checked, and a
     /// missing section can be reported when `roles` is not empty.
-    fn check(&self, config: &BedsideConfig, roles: &[Role], c: &mut Checker);
+    fn check(&self, config: &BedsideSettings, roles: &[Role], c: &mut Checker);
 
     /// Opens the devices of `roles` without waiting (inside a tokio runtime, whose clock a
     /// simulated backend may start on). A backend that starts up over a bus returns
     /// [`BackendError::NeedsConnect`] and implements [`Backend::connect`].
-    fn open(&self, config: &BedsideConfig, roles: &[Role]) -> Result<Parts, BackendError>;
+    fn open(&self, config: &BedsideSettings, roles: &[Role]) -> Result<Parts, BackendError>;
 
     /// Opens the devices of `roles`, waiting for them to start if need be; `bus_log` is where
     /// to record the bus traffic, for a backend on a bus. By default, [`Backend::open`].
     fn connect<'a>(
         &'a self,
-        config: &'a BedsideConfig,
+        config: &'a BedsideSettings,
         roles: &'a [Role],
         bus_log: Option<&'a Path>,
     ) -> Connecting<'a> {
@@ -131,7 +131,7 @@ pub trait Backend: Send + Sync {
 
     /// Zeroes and disables motor outputs that would stay driving after the process died;
     /// called on the motors' backend by `bedside outputs-off`. Returns the failures.
-    fn outputs_off(&self, config: &BedsideConfig) -> Vec<HalError> {
+    fn outputs_off(&self, config: &BedsideSettings) -> Vec<HalError> {
         let _ = config;
         Vec::new()
     }
@@ -185,7 +185,7 @@ impl Backends {
 
     /// Checks that every role names a registered backend that serves it, then lets every
     /// backend check its own section.
-    pub fn check(&self, config: &BedsideConfig, c: &mut Checker) {
+    pub fn check(&self, config: &BedsideSettings, c: &mut Checker) {
         for role in Role::ALL {
             let name = config.backend.backend(role);
             let key = format!("backend.{}", role.key());
@@ -214,7 +214,7 @@ impl Backends {
 
     /// Every backend a role uses, with its roles, in registration order; an unknown name or a
     /// role its backend does not serve is an error.
-    fn selected(&self, config: &BedsideConfig) -> Result<Vec<Selected<'_>>, BackendError> {
+    fn selected(&self, config: &BedsideSettings) -> Result<Vec<Selected<'_>>, BackendError> {
         for role in Role::ALL {
             let name = config.backend.backend(role);
             match self.find(name.as_str()) {
@@ -244,7 +244,7 @@ impl Backends {
 
     /// Opens every role's backend that opens at once (all but those starting up over a bus,
     /// which are [`BackendError::NeedsConnect`]). Must be called inside a tokio runtime.
-    pub fn open(&self, config: &BedsideConfig) -> Result<Opened, BackendError> {
+    pub fn open(&self, config: &BedsideSettings) -> Result<Opened, BackendError> {
         let mut opened = Vec::new();
         for (backend, roles) in self.selected(config)? {
             opened.push((backend.name(), backend.open(config, &roles)?));
@@ -256,7 +256,7 @@ impl Backends {
     /// records their traffic.
     pub async fn connect(
         &self,
-        config: &BedsideConfig,
+        config: &BedsideSettings,
         bus_log: Option<&Path>,
     ) -> Result<Opened, BackendError> {
         let mut opened = Vec::new();
@@ -270,7 +270,7 @@ impl Backends {
     }
 
     /// [`Backend::outputs_off`] of the motors' backend.
-    pub fn outputs_off(&self, config: &BedsideConfig) -> Vec<HalError> {
+    pub fn outputs_off(&self, config: &BedsideSettings) -> Vec<HalError> {
         self.find(config.backend.motors.as_str())
             .map(|b| b.outputs_off(config))
             .unwrap_or_default()
@@ -289,7 +289,7 @@ fn describe(roles: &[Role]) -> String {
 
 /// Hands each role the device its backend opened for it, and opens the joystick.
 fn assemble(
-    config: &BedsideConfig,
+    config: &BedsideSettings,
     mut opened: Vec<(&str, Parts)>,
 ) -> Result<Opened, BackendError> {
     Ok(Opened {
@@ -308,7 +308,7 @@ fn assemble(
 
 /// The device `role`'s backend opened for it.
 fn take<T>(
-    config: &BedsideConfig,
+    config: &BedsideSettings,
     opened: &mut [(&str, Parts)],
     role: Role,
     device: impl Fn(&mut Parts) -> &mut Option<T>,
@@ -327,12 +327,12 @@ fn take<T>(
 /// Zeroes and disables the motor outputs of a backend that would leave them driving after the
 /// process died (the Linux backend's PWM channels or DAC keep their last value); the simulator
 /// dies with the process and the ODrives stop on their own watchdog. Returns the failures.
-pub fn outputs_off(config: &BedsideConfig) -> Vec<HalError> {
+pub fn outputs_off(config: &BedsideSettings) -> Vec<HalError> {
     Backends::builtin().outputs_off(config)
 }
 
 /// The pose the robot starts in: the `home` place (validation guarantees it exists).
-pub fn start_pose(config: &BedsideConfig) -> Pose {
+pub fn start_pose(config: &BedsideSettings) -> Pose {
     config
         .places
         .get("home")
@@ -341,7 +341,7 @@ pub fn start_pose(config: &BedsideConfig) -> Pose {
 }
 
 /// Opens the built-in backend of every device role that opens at once (see [`Backends::open`]).
-pub fn open(config: &BedsideConfig) -> Result<Opened, BackendError> {
+pub fn open(config: &BedsideSettings) -> Result<Opened, BackendError> {
     Backends::builtin().open(config)
 }
 
@@ -349,7 +349,7 @@ pub fn open(config: &BedsideConfig) -> Result<Opened, BackendError> {
 /// (the ODrive axes are brought into closed-loop control first). `can_log` records every CAN
 /// frame, candump-style.
 pub async fn connect(
-    config: &BedsideConfig,
+    config: &BedsideSettings,
     can_log: Option<&Path>,
 ) -> Result<Opened, BackendError> {
     Backends::builtin().connect(config, can_log).await

@@ -6,7 +6,7 @@
 //! the robot drives each square in real time and the user types the measured return error.
 
 use crate::bench::{Scenario, ScenarioError, Strategy};
-use crate::settings::BedsideConfig;
+use crate::settings::BedsideSettings;
 use crate::{ConfigError, Robot};
 use bedside_runtime::actors::motion::MotionError;
 use bedside_runtime::actors::navigator::Navigator;
@@ -90,7 +90,7 @@ fn square(start: Pose, side: f64, clockwise: bool) -> Vec<Goal> {
 }
 
 /// Start poses and room for the test: the squares fit with the body's clearance.
-fn layout(config: &BedsideConfig, side: f64) -> (f64, Pose, Pose) {
+fn layout(config: &BedsideSettings, side: f64) -> (f64, Pose, Pose) {
     // Room for the true path to stray from the square by a metre before it meets a wall.
     let margin = config.platform.body_radius_mm + 1000.0;
     let room = side + 2.0 * margin;
@@ -103,7 +103,7 @@ fn layout(config: &BedsideConfig, side: f64) -> (f64, Pose, Pose) {
 
 /// Drives the test on the simulator and evaluates it.
 pub fn umbmark_on_sim(
-    config: &BedsideConfig,
+    config: &BedsideSettings,
     side: f64,
     runs: u32,
 ) -> Result<Umbmark, CalibrateError> {
@@ -148,14 +148,14 @@ pub fn umbmark_on_sim(
 }
 
 /// Applies corrections to a configuration (composing with any it already has).
-pub fn apply(config: &mut BedsideConfig, c: &Corrections) {
+pub fn apply(config: &mut BedsideSettings, c: &Corrections) {
     config.platform.wheel_base_mm = c.wheel_base_mm;
     config.platform.left_wheel_scale *= c.left_scale;
     config.platform.right_wheel_scale *= c.right_scale;
 }
 
 /// The profile that carries the corrections.
-pub fn profile(config: &BedsideConfig, u: &Umbmark, c: &Corrections) -> String {
+pub fn profile(config: &BedsideSettings, u: &Umbmark, c: &Corrections) -> String {
     format!(
         "# UMBmark odometry corrections, written by `bedside calibrate umbmark`.\n\
          # Square {side} mm, return error centres of gravity cw ({cwx:.1}, {cwy:.1}) mm, ccw ({ccwx:.1}, {ccwy:.1}) mm,\n\
@@ -186,7 +186,7 @@ pub fn umbmark(args: &UmbmarkArgs) -> Result<(), CalibrateError> {
     if !(1..=50).contains(&args.runs) {
         return Err(CalibrateError::Runs(args.runs));
     }
-    let config = BedsideConfig::load(&args.config)?;
+    let config = BedsideSettings::load(&args.config)?;
     let result = if args.manual {
         umbmark_manual(&config, args.side_mm, args.runs)?
     } else {
@@ -236,7 +236,11 @@ pub fn umbmark(args: &UmbmarkArgs) -> Result<(), CalibrateError> {
 }
 
 /// Real robot: drive each run in real time, ask for the measured return error.
-fn umbmark_manual(config: &BedsideConfig, side: f64, runs: u32) -> Result<Umbmark, CalibrateError> {
+fn umbmark_manual(
+    config: &BedsideSettings,
+    side: f64,
+    runs: u32,
+) -> Result<Umbmark, CalibrateError> {
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()?;
@@ -266,7 +270,7 @@ fn umbmark_manual(config: &BedsideConfig, side: f64, runs: u32) -> Result<Umbmar
 }
 
 async fn drive_square(
-    config: &BedsideConfig,
+    config: &BedsideSettings,
     side: f64,
     clockwise: bool,
 ) -> Result<(), CalibrateError> {

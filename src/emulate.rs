@@ -6,7 +6,7 @@
 //! `axis-error NODE CODE`, `silence NODE`, `resume NODE`.
 
 use crate::backends::start_pose;
-use crate::settings::BedsideConfig;
+use crate::settings::BedsideSettings;
 use bedside_runtime::wheels::WheelPair;
 use bedside_sim::SimWorld;
 use bedside_socketcan::candump::CanLog;
@@ -50,7 +50,7 @@ pub struct OdriveArgs {
 /// Builds the emulator from a configuration: its `[odrive]` gearing and directions (the
 /// defaults when it has none), its simulator section for the physics, `args.nodes` as node ids.
 /// Must be called inside a tokio runtime.
-pub fn start(config: &BedsideConfig, args: &OdriveArgs) -> Result<Emulator, String> {
+pub fn start(config: &BedsideSettings, args: &OdriveArgs) -> Result<Emulator, String> {
     let nodes = match args.nodes.as_slice() {
         [left, right] if left != right && *left <= 63 && *right <= 63 => {
             WheelPair::new(*left, *right)
@@ -90,7 +90,7 @@ pub fn start(config: &BedsideConfig, args: &OdriveArgs) -> Result<Emulator, Stri
 /// Runs the emulator until Ctrl-C or SIGTERM, taking injections from standard input.
 pub fn main(command: EmulateCommand) -> ExitCode {
     let EmulateCommand::Odrive(args) = command;
-    let config = match BedsideConfig::load(args.config.as_slice()) {
+    let config = match BedsideSettings::load(args.config.as_slice()) {
         Ok(config) => config,
         Err(e) => {
             eprintln!("{e}");

@@ -14,5 +14,5 @@ pub mod settings;
 pub mod supervisor;
 
 pub use backends::{Devices, Opened, open};
-pub use settings::{BedsideConfig, ConfigError};
+pub use settings::{BedsideSettings, ConfigError};
 pub use supervisor::{Robot, ShutdownReport, StartError};

@@ -15,16 +15,16 @@
 //! watchers is joining the actors — a dropped `JoinHandle` alone would leave its task running.
 
 use crate::backends::{Devices, start_pose};
-use crate::settings::BedsideConfig;
+use crate::settings::BedsideSettings;
 use bedside_mission::{
-    MissionError, MissionHandle, MissionStore, QueueConfig, QueueLinks, StoreError,
+    MissionError, MissionHandle, MissionStore, QueueConfig, QueueParts, StoreError,
     spawn_mission_queue,
 };
 use bedside_runtime::actors::condition_channel;
 use bedside_runtime::actors::control_thread::{
-    ControlThread, RealtimeOptions, SpawnError, spawn_control_thread,
+    ControlThread, RealtimeConfig, SpawnError, spawn_control_thread,
 };
-use bedside_runtime::actors::modes::{ModeHandle, ModeWiring, spawn_modes};
+use bedside_runtime::actors::mode_switch::{ModeHandle, ModeParts, spawn_modes};
 use bedside_runtime::actors::motion::{self, MotionChecks, MotionHandle};
 use bedside_runtime::actors::navigator::Navigator;
 use bedside_runtime::actors::odometer::{OdometerHandle, spawn_odometer};
@@ -99,7 +99,7 @@ impl Robot {
     /// Starts every actor and waits until the odometer has integrated a first counter sample,
     /// so that the first mission never races the first sample. Counters that deliver nothing
     /// within the watchdog's stale bound fail the start (with the motors stopped).
-    pub async fn start(config: &BedsideConfig, devices: Devices) -> Result<Robot, StartError> {
+    pub async fn start(config: &BedsideSettings, devices: Devices) -> Result<Robot, StartError> {
         // The store is opened first: a database that cannot be read stops the start before any
         // device is driven.
         let store = match &config.missions.database {
@@ -128,7 +128,7 @@ impl Robot {
     }
 
     async fn spawn(
-        config: &BedsideConfig,
+        config: &BedsideSettings,
         devices: Devices,
         store: MissionStore,
     ) -> Result<Robot, StartError> {
@@ -202,7 +202,7 @@ impl Robot {
                 (sampler, None)
             }
             LoopKind::DedicatedThread => {
-                let options = RealtimeOptions {
+                let options = RealtimeConfig {
                     priority: config.sampler.priority,
                     lock_memory: config.sampler.lock_memory,
                     cpu: config.sampler.cpu,
@@ -233,14 +233,14 @@ impl Robot {
                 JoystickMapper::new(config.joystick.clone(), config.platform.wheel_base_mm);
             (device, mapper)
         });
-        let (modes, task) = spawn_modes(ModeWiring {
+        let (modes, task) = spawn_modes(ModeParts {
             motion: motion.clone(),
             watchdog: watchdog.clone(),
             relocaliser: relocaliser.clone(),
             joystick,
         });
         track(&mut actors, "modes", task);
-        let links = QueueLinks {
+        let links = QueueParts {
             mode: modes.subscribe(),
             // Without range finders a home mission only drives home.
             relocaliser: (!config.ranging.sensors.is_empty()).then(|| relocaliser.clone()),
@@ -384,7 +384,7 @@ async fn join_control_thread(thread: ControlThread) {
 }
 
 /// How home re-localisation is done, from `[home]` and `[ranging]`.
-fn relocaliser_config(config: &BedsideConfig) -> RelocaliserConfig {
+fn relocaliser_config(config: &BedsideSettings) -> RelocaliserConfig {
     let home = &config.home;
     RelocaliserConfig {
         home: start_pose(config),

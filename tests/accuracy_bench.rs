@@ -5,7 +5,7 @@
 
 mod common;
 
-use bedside::BedsideConfig;
+use bedside::BedsideSettings;
 use bedside::bench::accuracy::{self, Experiment, Lengths, Options, Report, Setup};
 use bedside::bench::hermetic_defaults;
 use bedside_runtime::controller::ControllerMode;
@@ -26,17 +26,17 @@ fn small(runs: u32, seed: Option<u64>) -> Options {
 }
 
 /// The defaults with `profiles` layered, environment ignored.
-fn layered(profiles: &[&str]) -> BedsideConfig {
+fn layered(profiles: &[&str]) -> BedsideSettings {
     let files: Vec<PathBuf> = profiles
         .iter()
         .map(|p| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(p))
         .collect();
     let env =
         config::Environment::with_prefix("BEDSIDE").source(Some(std::collections::HashMap::new()));
-    BedsideConfig::load_with_env(&files, env).expect("the profiles are valid")
+    BedsideSettings::load_with_env(&files, env).expect("the profiles are valid")
 }
 
-fn run(base: &BedsideConfig, options: Options) -> Report {
+fn run(base: &BedsideSettings, options: Options) -> Report {
     accuracy::run(base, options, &|_| {}).expect("the bench runs")
 }
 

@@ -12,7 +12,7 @@ mod common;
 use async_trait::async_trait;
 use bedside::Robot;
 use bedside::backends::{Backend, BackendError, Backends, Parts};
-use bedside::settings::{BackendSettings, BedsideConfig, Role};
+use bedside::settings::{BackendSettings, BedsideSettings, Role};
 use bedside_mission::MissionState;
 use bedside_runtime::hal::{CounterReading, DriveCommand, HalResult, WheelCounters, WheelMotors};
 use bedside_runtime::settings::Checker;
@@ -99,7 +99,7 @@ impl Backend for Ideal {
     }
 
     /// It has no section of its own; what it needs is that both wheel roles are on it.
-    fn check(&self, config: &BedsideConfig, roles: &[Role], c: &mut Checker) {
+    fn check(&self, config: &BedsideSettings, roles: &[Role], c: &mut Checker) {
         if !roles.is_empty() && config.backend.counters != config.backend.motors {
             c.invalid(
                 "backend.counters",
@@ -109,7 +109,7 @@ impl Backend for Ideal {
         }
     }
 
-    fn open(&self, config: &BedsideConfig, roles: &[Role]) -> Result<Parts, BackendError> {
+    fn open(&self, config: &BedsideSettings, roles: &[Role]) -> Result<Parts, BackendError> {
         *self.0.lock().unwrap() = Some(Wheels {
             turned_mm: WheelPair::splat(0.0),
             command: WheelPair::splat(0.0),
@@ -129,7 +129,7 @@ impl Backend for Ideal {
 }
 
 /// The defaults in an empty room, with `backend` as the `[backend]` section.
-fn configured(backend: &str) -> BedsideConfig {
+fn configured(backend: &str) -> BedsideSettings {
     let mut config = empty_room(4000.0, 3000.0, place(800.0, 1500.0, 0.0));
     config.backend = toml::from_str::<BackendSettings>(backend).expect("[backend] parses");
     config

@@ -43,7 +43,7 @@ fn day() -> Report {
     let files = drift::write_profiles(dir.path(), PROFILES).expect("profiles");
     let env =
         config::Environment::with_prefix("BEDSIDE").source(Some(std::collections::HashMap::new()));
-    let config = bedside::BedsideConfig::load_with_env(&files, env).expect("the profiles load");
+    let config = bedside::BedsideSettings::load_with_env(&files, env).expect("the profiles load");
     let options = Options {
         missions: MISSIONS,
         runs: SEEDS,

@@ -5,7 +5,7 @@
 mod common;
 
 use async_trait::async_trait;
-use bedside::{BedsideConfig, Robot};
+use bedside::{BedsideSettings, Robot};
 use bedside_mission::QueueState;
 use bedside_mission::{Mission, MissionState};
 use bedside_runtime::hal::{HalResult, Joystick, JoystickEvent};
@@ -54,7 +54,7 @@ impl Joystick for GatedJoystick {
 }
 
 async fn start_with_joystick(
-    config: &BedsideConfig,
+    config: &BedsideSettings,
     events: Vec<TimedEvent>,
 ) -> (Robot, SimHandle, oneshot::Sender<()>) {
     let mut opened = bedside::open(config).expect("sim backend opens");
@@ -170,7 +170,7 @@ async fn a_box_in_front_of_a_wall_rejects_the_fix_and_the_robot_is_lost() {
     );
 }
 
-fn start_pose_of(config: &BedsideConfig) -> Pose {
+fn start_pose_of(config: &BedsideSettings) -> Pose {
     bedside::backends::start_pose(config)
 }
 

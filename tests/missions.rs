@@ -15,7 +15,7 @@ fn go(place: &str) -> Mission {
     }
 }
 
-fn room_with_places() -> bedside::BedsideConfig {
+fn room_with_places() -> bedside::BedsideSettings {
     let mut c = empty_room(5000.0, 4000.0, place(700.0, 700.0, 0.0));
     c.places.insert("shelf".into(), place(2000.0, 700.0, 0.0));
     c.places

@@ -9,7 +9,7 @@
 mod common;
 
 use bedside::emulate::OdriveArgs;
-use bedside::{BedsideConfig, Robot};
+use bedside::{BedsideSettings, Robot};
 use bedside_mission::{Mission, MissionState};
 use bedside_runtime::actors::Fault;
 use bedside_runtime::hal::ErrorKind;
@@ -61,7 +61,7 @@ fn bus() -> Option<Vcan> {
 
 /// The defaults with both wheels on the ODrive backend on `iface`, places close together and
 /// short dwells so that a fetch and a home take seconds, not a minute.
-fn can_config(iface: &str) -> BedsideConfig {
+fn can_config(iface: &str) -> BedsideSettings {
     let mut c = config();
     c.backend.counters = bedside::settings::BackendName::from("odrive-can");
     c.backend.motors = bedside::settings::BackendName::from("odrive-can");
@@ -101,7 +101,7 @@ fn args(iface: &str, nodes: [u8; 2]) -> OdriveArgs {
     }
 }
 
-async fn start_robot(config: &BedsideConfig, log: Option<&Path>) -> Robot {
+async fn start_robot(config: &BedsideSettings, log: Option<&Path>) -> Robot {
     let opened = bedside::backends::connect(config, log)
         .await
         .expect("the ODrive backend starts against the emulator");

@@ -4,7 +4,7 @@
 
 mod common;
 
-use bedside::{BedsideConfig, Robot};
+use bedside::{BedsideSettings, Robot};
 use bedside_mission::{MissionEvent, MissionRecord, MissionState};
 use bedside_runtime::actors::Fault;
 use common::*;
@@ -16,7 +16,7 @@ const LIMIT: u32 = 4;
 
 /// A long straight drive in an empty room, with the stale-sample bound far enough out that the
 /// slow reads are judged as overruns, not as missing samples.
-fn config() -> BedsideConfig {
+fn config() -> BedsideSettings {
     let mut c = empty_room(8000.0, 3000.0, place(800.0, 1500.0, 0.0));
     c.watchdog.stale_after_periods = 20;
     c.watchdog.overrun_limit_periods = LIMIT;
@@ -27,7 +27,7 @@ fn config() -> BedsideConfig {
 /// Starts a drive to the far wall and waits until the robot is moving; the returned receiver was
 /// subscribed before the mission started, so it sees the mission finish.
 async fn moving_robot(
-    config: &BedsideConfig,
+    config: &BedsideSettings,
 ) -> (
     Robot,
     bedside_sim::SimHandle,

@@ -8,7 +8,7 @@
 
 mod common;
 
-use bedside::BedsideConfig;
+use bedside::BedsideSettings;
 use bedside::bench::accuracy::{Mechanics, line, peak_lateral};
 use bedside::bench::{Strategy, Trace};
 use bedside_mission::{Mission, MissionState};
@@ -83,7 +83,7 @@ const GRID: [Platform; 8] = [
 ];
 
 impl Platform {
-    fn apply(&self, config: &mut BedsideConfig) {
+    fn apply(&self, config: &mut BedsideSettings) {
         let p = &mut config.platform;
         p.wheel_base_mm = self.wheel_base_mm;
         p.wheel_diameter_mm = self.wheel_diameter_mm;
@@ -95,7 +95,7 @@ impl Platform {
 }
 
 /// The default configuration on `platform`, validated.
-fn on(platform: &Platform) -> BedsideConfig {
+fn on(platform: &Platform) -> BedsideSettings {
     let mut c = config();
     platform.apply(&mut c);
     c.validate()
@@ -184,7 +184,7 @@ fn the_cross_coupled_line_meets_its_target_and_beats_independent_loops_on_every_
 /// What the loop cannot hold is refused before anything moves, with the key and the figure.
 #[test]
 fn combinations_the_loop_cannot_hold_are_refused_naming_the_key() {
-    let refused = |edit: &dyn Fn(&mut BedsideConfig), key: &str, figure: &str| {
+    let refused = |edit: &dyn Fn(&mut BedsideSettings), key: &str, figure: &str| {
         let mut c = config();
         edit(&mut c);
         let message = c.validate().expect_err("must be refused").to_string();

@@ -23,7 +23,7 @@ pub use book::{MissionRecord, OffTargetDrive};
 pub use events::{MissionEvent, QueueState};
 pub use handle::MissionHandle;
 pub use mission::{Confirmation, Mission, MissionError, MissionId, MissionState, Priority, Target};
-pub use queue::{POSITION_UNKNOWN, QueueConfig, QueueLinks, Restored, spawn_mission_queue};
+pub use queue::{POSITION_UNKNOWN, QueueConfig, QueueParts, Restored, spawn_mission_queue};
 pub use routes::{RouteMap, RouteSettings, WaypointSettings};
 pub use settings::{ConfirmBy, MissionSettings};
 pub use store::{MissionStore, StoreError};

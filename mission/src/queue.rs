@@ -106,7 +106,7 @@ enum PauseCause {
 
 /// What the queue hears from the rest of the runtime besides motion and odometry.
 #[derive(Debug, Clone)]
-pub struct QueueLinks {
+pub struct QueueParts {
     /// The runtime's mode: missions are held while it is lost or manual.
     pub mode: watch::Receiver<Mode>,
     /// Re-localises at the end of a home mission; `None`: a home mission only goes home.
@@ -115,7 +115,7 @@ pub struct QueueLinks {
 
 struct QueueActor {
     config: QueueConfig,
-    links: QueueLinks,
+    links: QueueParts,
     routes: Arc<RouteMap>,
     motion: MotionHandle,
     odometer: OdometerHandle,
@@ -135,7 +135,7 @@ pub fn spawn_mission_queue(
     store: MissionStore,
     motion: MotionHandle,
     odometer: OdometerHandle,
-    links: QueueLinks,
+    links: QueueParts,
 ) -> Result<(MissionHandle, JoinHandle<()>), MissionError> {
     let mut store = store;
     let stored = store.load()?;

@@ -114,7 +114,7 @@ impl std::fmt::Display for ControllerMode {
 
 /// Everything a segment controller needs, in the units it computes in.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ControllerParams {
+pub struct ControllerConfig {
     pub mode: ControllerMode,
     /// Sample period T in seconds.
     pub period_s: f64,
@@ -145,7 +145,7 @@ pub struct ControllerParams {
     pub correction_timeout_samples: u32,
 }
 
-impl ControllerParams {
+impl ControllerConfig {
     /// Ramp samples without a pulse on either wheel that make a stall (see
     /// [`STALL_PULSE_INTERVALS`]).
     fn stall_samples(&self) -> u32 {
@@ -219,7 +219,7 @@ pub enum Step {
 /// Runs one segment.
 #[derive(Debug, Clone)]
 pub struct SegmentController {
-    p: ControllerParams,
+    p: ControllerConfig,
     tpc: WheelPair<i64>,
     /// ±1 per wheel: the direction its TPC lies in.
     direction: WheelPair<f64>,
@@ -240,8 +240,8 @@ pub struct SegmentController {
     accelerating: bool,
     /// Consecutive samples in which each wheel's count did not change.
     unchanged_samples: WheelPair<u32>,
-    /// The time-based windows of this period: [`ControllerParams::stall_samples`],
-    /// [`ControllerParams::stuck_samples`], [`ControllerParams::breakaway_step`].
+    /// The time-based windows of this period: [`ControllerConfig::stall_samples`],
+    /// [`ControllerConfig::stuck_samples`], [`ControllerConfig::breakaway_step`].
     stall_samples: u32,
     stuck_samples: u32,
     breakaway_step: f64,
@@ -257,7 +257,7 @@ pub struct SegmentController {
 
 impl SegmentController {
     /// `tpc` is each wheel's signed target in pulses relative to the counts at the segment start.
-    pub fn new(params: ControllerParams, tpc: WheelPair<i64>) -> Self {
+    pub fn new(params: ControllerConfig, tpc: WheelPair<i64>) -> Self {
         Self {
             p: params,
             tpc,
@@ -525,8 +525,8 @@ pub(crate) mod tests {
     }
 
     /// Parameters for unit tests of the core (the paper's platform at 50 ms, modest gains).
-    pub(crate) fn params(mode: ControllerMode) -> ControllerParams {
-        ControllerParams {
+    pub(crate) fn params(mode: ControllerMode) -> ControllerConfig {
+        ControllerConfig {
             mode,
             period_s: 0.05,
             mm_per_pulse: 2.0,
@@ -557,7 +557,7 @@ pub(crate) mod tests {
     }
 
     fn run_with(
-        p: ControllerParams,
+        p: ControllerConfig,
         tpc: WheelPair<i64>,
         load: WheelPair<f64>,
     ) -> (SegmentOutcome, Vec<i64>) {

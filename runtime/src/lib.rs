@@ -23,7 +23,7 @@ pub mod odometry;
 pub mod planner;
 pub mod plausibility;
 pub mod pose;
-pub mod relocalise;
+pub mod range_fix;
 pub mod settings;
 pub mod timing;
 pub mod umbmark;

@@ -3,7 +3,7 @@
 //! commands sample by sample — through the same motion actor as the missions, so the watchdog
 //! applies to manual driving too.
 
-use crate::controller::{ControllerParams, samples_covering};
+use crate::controller::{ControllerConfig, samples_covering};
 use crate::hal::DriveCommand;
 use crate::wheels::WheelPair;
 use std::collections::VecDeque;
@@ -71,7 +71,7 @@ const SPEED_WINDOW_S: f64 = 0.05;
 /// (after a fault reset, too).
 #[derive(Debug, Clone)]
 pub struct ManualController {
-    params: ControllerParams,
+    params: ControllerConfig,
     reference_mm_s: WheelPair<f64>,
     /// Integral of the speed error: how far (mm) each wheel lags its reference.
     lag_mm: WheelPair<f64>,
@@ -82,7 +82,7 @@ pub struct ManualController {
 }
 
 impl ManualController {
-    pub fn new(params: ControllerParams) -> Self {
+    pub fn new(params: ControllerConfig) -> Self {
         Self {
             params,
             reference_mm_s: WheelPair::splat(0.0),
@@ -185,7 +185,7 @@ mod tests {
         assert!((spin.left - 150.0).abs() < 1e-9 && (spin.right + 150.0).abs() < 1e-9);
     }
 
-    fn params() -> ControllerParams {
+    fn params() -> ControllerConfig {
         crate::controller::tests::params(ControllerMode::Independent)
     }
 
@@ -236,7 +236,7 @@ mod tests {
     /// setpoint. Returns the speeds, the last command and the right wheel's command at every
     /// sample.
     fn run_loaded_plant(
-        p: ControllerParams,
+        p: ControllerConfig,
         seconds: f64,
     ) -> (WheelPair<f64>, WheelPair<DriveCommand>, Vec<f64>) {
         let mut c = ManualController::new(p);

@@ -24,7 +24,7 @@ use axum::response::IntoResponse;
 use axum::routing::{get, post};
 use bedside_mission::MissionHandle;
 use bedside_runtime::WheelPair;
-use bedside_runtime::actors::modes::ModeHandle;
+use bedside_runtime::actors::mode_switch::ModeHandle;
 use bedside_runtime::actors::motion::MotionHandle;
 use bedside_runtime::actors::odometer::OdometerHandle;
 use bedside_runtime::actors::watchdog::WatchdogHandle;

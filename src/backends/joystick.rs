@@ -4,10 +4,10 @@
 use bedside_runtime::hal::Joystick;
 
 use super::BackendError;
-use crate::settings::{BedsideConfig, JoystickBackend};
+use crate::settings::{BedsideSettings, JoystickBackend};
 
 /// The configured joystick, if any.
-pub fn open(config: &BedsideConfig) -> Result<Option<Box<dyn Joystick>>, BackendError> {
+pub fn open(config: &BedsideSettings) -> Result<Option<Box<dyn Joystick>>, BackendError> {
     Ok(match &config.backend.joystick {
         None => None,
         Some(JoystickBackend::Script { path }) => Some(script(path)?),

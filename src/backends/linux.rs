@@ -5,7 +5,7 @@ use bedside_runtime::hal::HalError;
 use bedside_runtime::settings::Checker;
 
 use super::{Backend, BackendError, Parts};
-use crate::settings::{BedsideConfig, Role};
+use crate::settings::{BedsideSettings, Role};
 
 pub struct Linux;
 
@@ -21,7 +21,7 @@ impl Backend for Linux {
     /// `[linux]` with a subsection for each role it serves; range finders need
     /// `[linux.range_finders]`, one IIO device per sensor mount of `[ranging]` (the mounts say
     /// where each sits; the IIO list says which device it is).
-    fn check(&self, config: &BedsideConfig, roles: &[Role], c: &mut Checker) {
+    fn check(&self, config: &BedsideSettings, roles: &[Role], c: &mut Checker) {
         let linux = config.linux.as_ref();
         let wants = |role| roles.contains(&role);
         let subsections = bedside_linux::settings::Roles {
@@ -57,7 +57,7 @@ impl Backend for Linux {
         }
     }
 
-    fn open(&self, config: &BedsideConfig, roles: &[Role]) -> Result<Parts, BackendError> {
+    fn open(&self, config: &BedsideSettings, roles: &[Role]) -> Result<Parts, BackendError> {
         let linux = config.linux.as_ref().ok_or(BackendError::NoLinuxSection)?;
         let mut parts = Parts::default();
         for &role in roles {
@@ -74,7 +74,7 @@ impl Backend for Linux {
     }
 
     /// Its PWM channels or DAC keep their last value when the process dies.
-    fn outputs_off(&self, config: &BedsideConfig) -> Vec<HalError> {
+    fn outputs_off(&self, config: &BedsideSettings) -> Vec<HalError> {
         config
             .linux
             .as_ref()

@@ -7,7 +7,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use super::{Backend, BackendError, Connecting, Parts};
-use crate::settings::{BedsideConfig, Role};
+use crate::settings::{BedsideSettings, Role};
 
 const NAME: &str = "odrive-can";
 
@@ -24,7 +24,7 @@ impl Backend for OdriveCan {
 
     /// Counters and motors must both be on it (one bus task owns both axes), and it needs its
     /// `[odrive]` section.
-    fn check(&self, config: &BedsideConfig, roles: &[Role], c: &mut Checker) {
+    fn check(&self, config: &BedsideSettings, roles: &[Role], c: &mut Checker) {
         if roles.is_empty() {
             return;
         }
@@ -46,14 +46,14 @@ impl Backend for OdriveCan {
         }
     }
 
-    fn open(&self, _: &BedsideConfig, _: &[Role]) -> Result<Parts, BackendError> {
+    fn open(&self, _: &BedsideSettings, _: &[Role]) -> Result<Parts, BackendError> {
         Err(BackendError::NeedsConnect)
     }
 
     /// Brings both axes into closed-loop control before returning.
     fn connect<'a>(
         &'a self,
-        config: &'a BedsideConfig,
+        config: &'a BedsideSettings,
         roles: &'a [Role],
         bus_log: Option<&'a Path>,
     ) -> Connecting<'a> {

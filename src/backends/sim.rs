@@ -4,7 +4,7 @@ use bedside_runtime::settings::Checker;
 use bedside_sim::{SimExtras, SimWorld, Simulator};
 
 use super::{Backend, BackendError, Parts, start_pose};
-use crate::settings::{BedsideConfig, Role, SIM};
+use crate::settings::{BedsideSettings, Role, SIM};
 
 pub struct Sim;
 
@@ -17,7 +17,7 @@ impl Backend for Sim {
         &Role::ALL
     }
 
-    fn check(&self, config: &BedsideConfig, roles: &[Role], c: &mut Checker) {
+    fn check(&self, config: &BedsideSettings, roles: &[Role], c: &mut Checker) {
         match &config.sim {
             Some(sim) => {
                 sim.check(&config.room, c);
@@ -34,7 +34,7 @@ impl Backend for Sim {
 
     /// One world for all the roles: the motors move what the counters count, the bumpers feel
     /// and the range finders see.
-    fn open(&self, config: &BedsideConfig, roles: &[Role]) -> Result<Parts, BackendError> {
+    fn open(&self, config: &BedsideSettings, roles: &[Role]) -> Result<Parts, BackendError> {
         let settings = config.sim.as_ref().ok_or(BackendError::NoSimSection)?;
         let start = settings
             .start

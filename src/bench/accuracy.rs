@@ -14,7 +14,7 @@ use super::parallel;
 use super::profiles::{self, SimOverlay};
 use super::stats::{StatsError, Summary};
 use super::{Scenario, ScenarioError, Strategy, Trace, hermetic_defaults};
-use crate::BedsideConfig;
+use crate::BedsideSettings;
 use bedside_runtime::controller::ControllerMode;
 use bedside_runtime::planner::Goal;
 use bedside_runtime::pose::Pose;
@@ -260,12 +260,12 @@ const EIGHT_MARGIN_MM: f64 = 1000.0;
 /// `base` made into an experiment: the controller mode, an empty room of the given size with
 /// only `home` in it, and these loads.
 fn prepared(
-    base: &BedsideConfig,
+    base: &BedsideSettings,
     mode: ControllerMode,
     width_mm: f64,
     depth_mm: f64,
     loads: Vec<LoadSettings>,
-) -> Result<BedsideConfig, ScenarioError> {
+) -> Result<BedsideSettings, ScenarioError> {
     let mut config = base.clone();
     config.controller.mode = mode;
     config.room.width_mm = width_mm;
@@ -284,7 +284,7 @@ fn prepared(
 
 /// A straight line along +x of `length_mm` on `base` under `loads`.
 pub fn line_on(
-    base: &BedsideConfig,
+    base: &BedsideSettings,
     mode: ControllerMode,
     length_mm: f64,
     loads: Vec<LoadSettings>,
@@ -352,7 +352,7 @@ fn line_loads(loads: &[LoadSettings], kind: LoadKind) -> Vec<LoadSettings> {
 /// counter-clockwise and the second clockwise, stopping at every corner (as the paper's
 /// platform did), back to the start pose. Without load, as in the paper.
 pub fn figure_eight(
-    base: &BedsideConfig,
+    base: &BedsideSettings,
     mode: ControllerMode,
     side_mm: f64,
     strategy: Strategy,
@@ -434,7 +434,7 @@ pub fn steady_heading_mrad(trace: &Trace, length_mm: f64) -> f64 {
 /// master seed moved (`first − base's sim.seed + i`: by `i` when `first` is the configuration's
 /// own seed), so every random source draws anew in each run and `--seed` picks another sample of
 /// all of them. Run 0 from the configuration's own seed is `base` itself.
-pub fn seeded(base: &BedsideConfig, first: u64, i: u32) -> BedsideConfig {
+pub fn seeded(base: &BedsideSettings, first: u64, i: u32) -> BedsideSettings {
     let mut config = base.clone();
     if let Some(sim) = config.sim.as_mut() {
         let offset = first.wrapping_sub(sim.seed).wrapping_add(u64::from(i));
@@ -661,7 +661,7 @@ impl Experiment {
     /// `[[sim.loads]]` (wheel and fraction) or, if it has none, the paper's asymmetric load.
     pub fn scenario(
         self,
-        config: &BedsideConfig,
+        config: &BedsideSettings,
         mode: ControllerMode,
         setup: Setup,
         lengths: &Lengths,
@@ -743,7 +743,7 @@ struct Outcome {
 }
 
 /// Checks that `base` can be benchmarked: the bench drives the simulator on a paused clock.
-pub fn check_suitable(base: &BedsideConfig) -> Result<(), AccuracyError> {
+pub fn check_suitable(base: &BedsideSettings) -> Result<(), AccuracyError> {
     if base.sim.is_none() || base.backend.uses_hardware() {
         return Err(AccuracyError::Unsuitable(
             "the accuracy bench drives the simulator: the configuration needs a [sim] section \
@@ -757,7 +757,7 @@ pub fn check_suitable(base: &BedsideConfig) -> Result<(), AccuracyError> {
 /// Runs every experiment `options.runs` times for every controller mode and setup on `base`;
 /// `tick` is called before each drive (from the worker threads).
 pub fn run(
-    base: &BedsideConfig,
+    base: &BedsideSettings,
     options: Options,
     tick: &(dyn Fn(&str) + Sync),
 ) -> Result<Report, AccuracyError> {
@@ -985,7 +985,7 @@ mod tests {
     fn line_loads_come_from_the_configuration_else_from_the_paper_profile() {
         let base = hermetic_defaults().unwrap();
         let lengths = Lengths::default();
-        let loads = |config: &BedsideConfig, e: Experiment| {
+        let loads = |config: &BedsideSettings, e: Experiment| {
             e.scenario(
                 config,
                 ControllerMode::CrossCoupledPi,

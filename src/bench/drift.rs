@@ -19,7 +19,7 @@ pub use plot::write_svg;
 pub use summary::{Stats, Verdict, markdown, render};
 
 use crate::backends::open;
-use crate::settings::{BedsideConfig, Profile};
+use crate::settings::{BedsideSettings, Profile};
 use crate::supervisor::Robot;
 use bedside_mission::mission::DEFAULT_DESTINATION;
 use bedside_mission::{ConfirmBy, Mission, MissionEvent, MissionState};
@@ -169,7 +169,7 @@ fn true_error(believed: &Pose, truth: &Pose) -> (f64, f64) {
 
 /// The day's errands: a fetch from every place but home and the destination to the destination,
 /// in the order of `[places]`.
-pub fn errands(config: &BedsideConfig) -> Result<Vec<Mission>, DriftError> {
+pub fn errands(config: &BedsideSettings) -> Result<Vec<Mission>, DriftError> {
     let errands: Vec<Mission> = config
         .places
         .keys()
@@ -192,11 +192,11 @@ pub fn errands(config: &BedsideConfig) -> Result<Vec<Mission>, DriftError> {
 /// The configuration of one day of one arm: the seeds of run `run`, the home policy on or off,
 /// short dwells, no startup missions and no database.
 pub fn day_config(
-    base: &BedsideConfig,
+    base: &BedsideSettings,
     arm: Arm,
     run: u32,
     seed: u64,
-) -> Result<BedsideConfig, DriftError> {
+) -> Result<BedsideSettings, DriftError> {
     let mut config = base.clone();
     let sim = config.sim.as_mut().ok_or_else(|| {
         DriftError::Config(
@@ -241,7 +241,7 @@ pub fn day_config(
 
 /// Runs both arms on `options.runs` seeds; `progress` is called before each day.
 pub fn run(
-    base: &BedsideConfig,
+    base: &BedsideSettings,
     options: Options,
     progress: &dyn Fn(&str),
 ) -> Result<Report, DriftError> {
@@ -298,7 +298,7 @@ impl Day {
     /// paused-clock runtime.
     fn run(
         &self,
-        config: &BedsideConfig,
+        config: &BedsideSettings,
         errands: &[Mission],
         missions: u32,
     ) -> Result<DayLog, DriftError> {
@@ -453,7 +453,7 @@ fn write_csv<T: Serialize>(path: &Path, rows: &[T]) -> Result<(), DriftError> {
 mod tests {
     use super::*;
 
-    fn base() -> BedsideConfig {
+    fn base() -> BedsideSettings {
         super::super::hermetic_defaults().expect("defaults")
     }
 
@@ -521,7 +521,7 @@ mod tests {
         let files = write_profiles(dir.path(), DEFAULT_PROFILES).unwrap();
         let env = config::Environment::with_prefix(crate::settings::ENV_PREFIX)
             .source(Some(std::collections::HashMap::new()));
-        let config = BedsideConfig::load_with_env(&files, env).unwrap();
+        let config = BedsideSettings::load_with_env(&files, env).unwrap();
         let sim = config.sim.unwrap();
         assert!(sim.traction.is_some() && sim.tyre.is_some() && sim.floor.is_some());
         assert!(files[0].ends_with("sim-realistic.toml"), "{files:?}");

@@ -12,7 +12,7 @@ pub mod table;
 pub mod timing;
 
 use crate::backends::open;
-use crate::settings::BedsideConfig;
+use crate::settings::BedsideSettings;
 use crate::supervisor::Robot;
 use bedside_runtime::actors::navigator::Navigator;
 use bedside_runtime::planner::{Goal, PlanOptions, plan_with};
@@ -23,17 +23,17 @@ use serde::Serialize;
 
 /// The built-in defaults with the process environment ignored: a benchmark must measure the
 /// same thing wherever it runs.
-pub fn hermetic_defaults() -> Result<BedsideConfig, crate::ConfigError> {
+pub fn hermetic_defaults() -> Result<BedsideSettings, crate::ConfigError> {
     let env = config::Environment::with_prefix(crate::settings::ENV_PREFIX)
         .source(Some(std::collections::HashMap::new()));
-    BedsideConfig::load_with_env(&[], env)
+    BedsideSettings::load_with_env(&[], env)
 }
 
 /// What to drive: a configuration (room, controller, simulated mechanics), where the robot starts
 /// and the goals it drives to, each planned from the odometry pose reached.
 #[derive(Debug, Clone)]
 pub struct Scenario {
-    pub config: BedsideConfig,
+    pub config: BedsideSettings,
     pub start: Pose,
     pub goals: Vec<Goal>,
     pub strategy: Strategy,
@@ -128,7 +128,7 @@ impl Scenario {
 }
 
 async fn drive(
-    config: &BedsideConfig,
+    config: &BedsideSettings,
     goals: &[Goal],
     strategy: Strategy,
 ) -> Result<Trace, ScenarioError> {

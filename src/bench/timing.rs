@@ -8,7 +8,7 @@
 //! compared by ratio. Nothing here is a test: no figure fails CI.
 
 use crate::backends::open;
-use crate::settings::BedsideConfig;
+use crate::settings::BedsideSettings;
 use crate::supervisor::Robot;
 use bedside_mission::{Mission, MissionEvent};
 use bedside_runtime::actors::control_thread::{pin_to_cpu, process_cpu_time};
@@ -86,7 +86,7 @@ pub fn run_once(options: Options, loop_kind: LoopKind) -> Result<Run, String> {
     runtime.block_on(measure(config, options.seconds))
 }
 
-fn config_for(options: Options, loop_kind: LoopKind) -> Result<BedsideConfig, String> {
+fn config_for(options: Options, loop_kind: LoopKind) -> Result<BedsideSettings, String> {
     let mut config = super::hermetic_defaults().map_err(|e| e.to_string())?;
     config.sampler.period_ms = options.period.as_millis() as u64;
     config.sampler.loop_kind = loop_kind;
@@ -116,7 +116,7 @@ fn config_for(options: Options, loop_kind: LoopKind) -> Result<BedsideConfig, St
     Ok(config)
 }
 
-async fn measure(config: BedsideConfig, seconds: f64) -> Result<Run, String> {
+async fn measure(config: BedsideSettings, seconds: f64) -> Result<Run, String> {
     let opened = open(&config).map_err(|e| e.to_string())?;
     let robot = Robot::start(&config, opened.devices)
         .await

@@ -1,6 +1,6 @@
 //! The CLI commands that talk to a running runtime through its API.
 
-use bedside::BedsideConfig;
+use bedside::BedsideSettings;
 use bedside::client::{Client, ClientError};
 use clap::{Args, Subcommand, ValueEnum};
 use serde_json::{Value, json};
@@ -112,7 +112,7 @@ const EXIT_REFUSED: u8 = super::EXIT_FAILED;
 /// Makes `call` to the runtime `target` names and prints its answer; exits 2 on a bad
 /// configuration, 1 if the runtime refused or could not be reached.
 pub fn run(target: &Target, call: Call) -> ExitCode {
-    let config = match BedsideConfig::load(&target.config) {
+    let config = match BedsideSettings::load(&target.config) {
         Ok(config) => config,
         Err(e) => return super::config_error(&e),
     };

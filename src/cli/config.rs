@@ -1,7 +1,7 @@
 //! `bedside config`: configuration tools.
 
 use super::config_error;
-use bedside::BedsideConfig;
+use bedside::BedsideSettings;
 use clap::Subcommand;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -26,7 +26,7 @@ pub fn main(command: ConfigCommand) -> ExitCode {
 /// `bedside config check`: loads `files` as `run` would and prints the configuration they make,
 /// or exits 2 with what is wrong.
 fn check(files: &[PathBuf]) -> ExitCode {
-    match BedsideConfig::load(files) {
+    match BedsideSettings::load(files) {
         Ok(config) => {
             let names: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();
             say!("{}: valid\n\n{}", names.join(" + "), config.to_toml());

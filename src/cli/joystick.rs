@@ -1,7 +1,7 @@
 //! `bedside joystick`: joystick tools (the recorder itself is `bedside::joystick::record`).
 
 use super::{EXIT_FAILED, config_error};
-use bedside::BedsideConfig;
+use bedside::BedsideSettings;
 use clap::Subcommand;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -36,7 +36,7 @@ pub fn main(command: JoystickCommand) -> ExitCode {
 
 /// `bedside joystick record`.
 fn record(files: &[PathBuf], device: Option<String>, out: Option<&Path>) -> ExitCode {
-    let mut config = match BedsideConfig::load(files) {
+    let mut config = match BedsideSettings::load(files) {
         Ok(config) => config,
         Err(e) => return config_error(&e),
     };

@@ -49,7 +49,7 @@ pub const ENV_PREFIX: &str = "BEDSIDE";
 /// Every section of a bedside configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct BedsideConfig {
+pub struct BedsideSettings {
     /// Only meaningful in a `--config` file; see the module docs.
     #[serde(default = "yes", skip_serializing)]
     pub inherit_defaults: bool,
@@ -115,14 +115,14 @@ fn list(issues: &[Invalid]) -> String {
         .join("\n")
 }
 
-impl BedsideConfig {
+impl BedsideSettings {
     /// Loads the layers (defaults, each of `files` in order, environment) and validates the
     /// result. Several files let a calibration profile go over a robot's profile.
     pub fn load(files: &[PathBuf]) -> Result<Self, ConfigError> {
         Self::load_with_env(files, Environment::with_prefix(ENV_PREFIX))
     }
 
-    /// As [`BedsideConfig::load`] with compiled-in profiles layered over the defaults before
+    /// As [`BedsideSettings::load`] with compiled-in profiles layered over the defaults before
     /// the files (a benchmark's default robot, which must not depend on the working directory).
     pub fn load_with_profiles(
         profiles: &[Profile],
@@ -131,7 +131,7 @@ impl BedsideConfig {
         Self::layered(profiles, files, Environment::with_prefix(ENV_PREFIX))
     }
 
-    /// As [`BedsideConfig::load`], with the environment source given (tests pass their own map
+    /// As [`BedsideSettings::load`], with the environment source given (tests pass their own map
     /// rather than mutating the process environment).
     pub fn load_with_env(files: &[PathBuf], env: Environment) -> Result<Self, ConfigError> {
         Self::layered(&[], files, env)
@@ -163,7 +163,7 @@ impl BedsideConfig {
             );
         }
         let layered = builder.add_source(env).build()?;
-        let config: BedsideConfig =
+        let config: BedsideSettings =
             layered
                 .try_deserialize()
                 .map_err(|e| match missing_field(&e.to_string()) {
@@ -179,7 +179,7 @@ impl BedsideConfig {
         self.validate_with(&Backends::builtin())
     }
 
-    /// As [`BedsideConfig::validate`], with `backends` checking `[backend]` and the backends'
+    /// As [`BedsideSettings::validate`], with `backends` checking `[backend]` and the backends'
     /// own sections (a registry with a backend added, as `tests/adding_a_backend.rs` does).
     pub fn validate_with(&self, backends: &Backends) -> Result<(), ConfigError> {
         let mut c = Checker::new();
@@ -264,8 +264,8 @@ mod tests {
     use std::error::Error as _;
     use std::io::Write as _;
 
-    fn load(files: &[PathBuf]) -> Result<BedsideConfig, ConfigError> {
-        BedsideConfig::load_with_env(files, Environment::with_prefix("BEDSIDE_TEST_NONE"))
+    fn load(files: &[PathBuf]) -> Result<BedsideSettings, ConfigError> {
+        BedsideSettings::load_with_env(files, Environment::with_prefix("BEDSIDE_TEST_NONE"))
     }
 
     /// The `config` crate's error is kept, not flattened: a caller can match it and walk the

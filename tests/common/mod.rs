@@ -6,7 +6,7 @@ pub mod cli;
 
 pub mod runtime;
 
-use bedside::{BedsideConfig, Robot};
+use bedside::{BedsideSettings, Robot};
 use bedside_mission::{Mission, MissionEvent, MissionRecord, Target};
 use bedside_runtime::actors::motion::MotionEvent;
 use bedside_runtime::settings::PlaceSettings;
@@ -14,14 +14,14 @@ use bedside_sim::SimHandle;
 use tokio::sync::broadcast;
 
 /// The built-in defaults with no environment overrides and no startup missions.
-pub fn config() -> BedsideConfig {
+pub fn config() -> BedsideSettings {
     let mut config = bedside::bench::hermetic_defaults().expect("the defaults are valid");
     config.missions.startup.clear();
     config
 }
 
 /// An empty room of `width` × `depth` with the robot at `home`.
-pub fn empty_room(width: f64, depth: f64, home: PlaceSettings) -> BedsideConfig {
+pub fn empty_room(width: f64, depth: f64, home: PlaceSettings) -> BedsideSettings {
     let mut c = config();
     c.room.width_mm = width;
     c.room.depth_mm = depth;
@@ -51,7 +51,7 @@ pub fn go_to(p: PlaceSettings) -> Mission {
 }
 
 /// Opens the simulator and starts the robot on it (inside the current, usually paused, runtime).
-pub async fn start(config: &BedsideConfig) -> (Robot, SimHandle) {
+pub async fn start(config: &BedsideSettings) -> (Robot, SimHandle) {
     let opened = bedside::open(config).expect("sim backend opens");
     let sim = opened.sim.expect("the default backend is the simulator");
     let robot = Robot::start(config, opened.devices)

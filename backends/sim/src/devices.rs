@@ -15,7 +15,7 @@ use bedside_runtime::hal::{
     Range, RangeFinders, WheelCounters, WheelMotors,
 };
 use bedside_runtime::pose::Pose;
-use bedside_runtime::relocalise::SensorMount;
+use bedside_runtime::range_fix::SensorMount;
 use bedside_runtime::settings::RangingSettings;
 use bedside_runtime::wheels::WheelPair;
 use std::sync::{Arc, Mutex, PoisonError};

@@ -9,7 +9,7 @@
 use crate::contact::Obstacles;
 use crate::settings::SimRangingSettings;
 use bedside_runtime::pose::Pose;
-use bedside_runtime::relocalise::SensorMount;
+use bedside_runtime::range_fix::SensorMount;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};

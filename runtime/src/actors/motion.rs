@@ -15,7 +15,7 @@
 //! [`StallMonitor`].
 
 use super::{Condition, Fault, FaultReporter, Safety, Sample};
-use crate::controller::{ControllerParams, SegmentController, SegmentOutcome, Step};
+use crate::controller::{ControllerConfig, SegmentController, SegmentOutcome, Step};
 use crate::hal::{DriveCommand, WheelMotors};
 use crate::manual::ManualController;
 use crate::planner::{Plan, Segment};
@@ -187,7 +187,7 @@ pub struct MotionChecks {
 }
 
 struct MotionActor {
-    params: ControllerParams,
+    params: ControllerConfig,
     motors: Box<dyn WheelMotors>,
     faults: FaultReporter,
     checks: MotionChecks,
@@ -230,7 +230,7 @@ pub struct Motion {
 
 /// Makes the motion stage and the handle the rest of the robot drives it through.
 pub fn motion(
-    params: ControllerParams,
+    params: ControllerConfig,
     motors: Box<dyn WheelMotors>,
     safety: watch::Receiver<Safety>,
     faults: FaultReporter,

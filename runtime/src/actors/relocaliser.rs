@@ -1,5 +1,5 @@
 //! The home re-localisation actor: at rest in the home corner, takes ultrasonic ranges to the two
-//! walls, computes the pose with [`crate::relocalise`], checks it, and sends the fix to the
+//! walls, computes the pose with [`crate::range_fix`], checks it, and sends the fix to the
 //! odometer. Ranging runs here, off the control path: a sensor that never answers costs this
 //! task its read timeout and nothing else.
 //!
@@ -12,7 +12,7 @@ use crate::actors::navigator::Navigator;
 use crate::hal::RangeFinders;
 use crate::planner::Goal;
 use crate::pose::{Pose, wrap_angle};
-use crate::relocalise::{
+use crate::range_fix::{
     FixBounds, Inconsistent, Observation, SensorMount, SolveError, Wall, check_fix,
     predicted_range, reduce_readings, solve,
 };

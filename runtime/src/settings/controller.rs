@@ -5,7 +5,7 @@
 //! cross-coupling as the time constant with which a difference in wheel travel is removed, the
 //! integral as an integral time, the independent baseline's speed loop as a dimensionless gain
 //! on speed (normalised by the drive's full-command speed) and an integral time. The per-pulse
-//! and per-sample gains the controller computes with ([`ControllerParams`]) are derived here
+//! and per-sample gains the controller computes with ([`ControllerConfig`]) are derived here
 //! from `[platform]` and the period, so a finer encoder or a faster loop does not silently turn
 //! a tuned gain into a bang-bang one.
 //!
@@ -32,7 +32,7 @@
 //!   the correction timeout, or a segment can only end by timing out.
 
 use super::{Checker, PlatformSettings};
-use crate::controller::{ControllerMode, ControllerParams, samples_covering};
+use crate::controller::{ControllerConfig, ControllerMode, samples_covering};
 use crate::wheels::WheelPair;
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
@@ -108,7 +108,7 @@ impl ControllerSettings {
         platform: &PlatformSettings,
         position_tolerance_mm: f64,
         period: Duration,
-    ) -> ControllerParams {
+    ) -> ControllerConfig {
         let period_s = period.as_secs_f64();
         let mpp = platform.mm_per_pulse;
         let full = platform.full_command_speed_mm_s;
@@ -119,7 +119,7 @@ impl ControllerSettings {
         let speed_window_samples = (samples_covering(speed_window_s(self, platform), period_s)
             as usize)
             .min(MAX_SPEED_WINDOW_SAMPLES);
-        ControllerParams {
+        ControllerConfig {
             mode: self.mode,
             period_s,
             mm_per_pulse: mpp,
@@ -366,7 +366,7 @@ mod tests {
         let p = defaults().params(&fine, 1.5, Duration::from_millis(50));
         assert!((p.kp - 0.002).abs() < 1e-12);
         let loop_gain =
-            |p: &ControllerParams| p.kp * p.full_command_speed_mm_s * p.period_s / p.mm_per_pulse;
+            |p: &ControllerConfig| p.kp * p.full_command_speed_mm_s * p.period_s / p.mm_per_pulse;
         assert!((loop_gain(&p) - 0.5).abs() < 1e-9);
         assert_eq!(p.correction_window_pulses, 40);
         assert_eq!(p.terminal_band_pulses, 3);

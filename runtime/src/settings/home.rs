@@ -32,16 +32,16 @@ pub struct HomeSettings {
 }
 
 impl HomeSettings {
-    pub fn walls(&self) -> [crate::relocalise::Wall; 2] {
-        self.wall_directions_deg.map(|d| crate::relocalise::Wall {
+    pub fn walls(&self) -> [crate::range_fix::Wall; 2] {
+        self.wall_directions_deg.map(|d| crate::range_fix::Wall {
             from_x_mm: self.corner.x_mm,
             from_y_mm: self.corner.y_mm,
             direction_rad: d.to_radians(),
         })
     }
 
-    pub fn bounds(&self) -> crate::relocalise::FixBounds {
-        crate::relocalise::FixBounds {
+    pub fn bounds(&self) -> crate::range_fix::FixBounds {
+        crate::range_fix::FixBounds {
             max_residual_mm: self.max_residual_mm,
             max_correction_mm: self.max_correction_mm,
             max_correction_rad: self.max_correction_deg.to_radians(),
@@ -123,7 +123,7 @@ impl HomeSettings {
 /// (a sensor that sees one wall is fine if another sees the other and a third gives θ), so a
 /// simpler check would either refuse layouts that work or accept ones that never fix. The one
 /// faithful test is the one the home mission will run: predict the ranges from home and hand
-/// them to the same [`solve`](crate::relocalise::solve), from a guess a little off home. It is
+/// them to the same [`solve`](crate::range_fix::solve), from a guess a little off home. It is
 /// pure (no device, no clock) and a few iterations of a 3 × 3 least-squares, so it costs
 /// nothing at start-up, and a failure names the solver's reason.
 pub fn check_relocalisation(
@@ -132,7 +132,7 @@ pub fn check_relocalisation(
     ranging: &RangingSettings,
     c: &mut Checker,
 ) {
-    use crate::relocalise::{Observation, predicted_range, solve};
+    use crate::range_fix::{Observation, predicted_range, solve};
     if ranging.sensors.is_empty() {
         return;
     }

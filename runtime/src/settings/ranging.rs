@@ -14,8 +14,8 @@ pub struct SensorSettings {
 }
 
 impl SensorSettings {
-    pub fn mount(&self) -> crate::relocalise::SensorMount {
-        crate::relocalise::SensorMount {
+    pub fn mount(&self) -> crate::range_fix::SensorMount {
+        crate::range_fix::SensorMount {
             x_mm: self.x_mm,
             y_mm: self.y_mm,
             heading_rad: self.heading_deg.to_radians(),

@@ -1,7 +1,7 @@
 //! `bedside bench accuracy`: the paper's accuracy experiments, their table and their files.
 
 use crate::cli::{EXIT_CONFIG, EXIT_FAILED, config_error};
-use bedside::BedsideConfig;
+use bedside::BedsideSettings;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -44,7 +44,7 @@ pub fn main(args: AccuracyArgs) -> ExitCode {
         &[]
     };
     let files = &args.config;
-    let base = match BedsideConfig::load_with_profiles(profiles, files) {
+    let base = match BedsideSettings::load_with_profiles(profiles, files) {
         Ok(config) => config,
         Err(e) => return config_error(&e),
     };

@@ -1,7 +1,7 @@
 //! `bedside bench drift`: odometry drift over a day of missions, with and without the home fix.
 
 use crate::cli::{EXIT_CONFIG, EXIT_FAILED, config_error};
-use bedside::BedsideConfig;
+use bedside::BedsideSettings;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -51,7 +51,7 @@ pub fn main(args: &DriftArgs) -> ExitCode {
     } else {
         &[]
     };
-    let config = match BedsideConfig::load_with_profiles(built_in, files) {
+    let config = match BedsideSettings::load_with_profiles(built_in, files) {
         Ok(config) => config,
         Err(e) => return config_error(&e),
     };

@@ -10,7 +10,7 @@ mod signals;
 mod start;
 
 use super::{EXIT_CONFIG, EXIT_FAILED, config_error};
-use bedside::BedsideConfig;
+use bedside::BedsideSettings;
 use bedside_runtime::timing::LoopKind;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -42,7 +42,7 @@ pub fn main(args: RunArgs) -> ExitCode {
         can_log,
         serve,
     } = args;
-    let mut config = match BedsideConfig::load(&config) {
+    let mut config = match BedsideSettings::load(&config) {
         Ok(config) => config,
         Err(e) => return config_error(&e),
     };
@@ -91,7 +91,7 @@ pub fn main(args: RunArgs) -> ExitCode {
 
 /// Runs the robot. Without `serve` the run ends when the startup missions are done (or the queue
 /// pauses); with it the API is served and the run goes on until a signal.
-async fn run(config: BedsideConfig, serve: bool, can_log: Option<PathBuf>) -> ExitCode {
+async fn run(config: BedsideSettings, serve: bool, can_log: Option<PathBuf>) -> ExitCode {
     let mut started = match start::start(&config, serve, can_log.as_deref()).await {
         Ok(started) => started,
         Err(code) => return code,
@@ -102,7 +102,7 @@ async fn run(config: BedsideConfig, serve: bool, can_log: Option<PathBuf>) -> Ex
 
 /// `bedside outputs-off`: motor outputs to zero and disabled; exits 1 if any could not be.
 pub fn outputs_off(files: &[PathBuf]) -> ExitCode {
-    match BedsideConfig::load(files) {
+    match BedsideSettings::load(files) {
         Ok(config) => {
             let failures = bedside::backends::outputs_off(&config);
             for e in &failures {

@@ -2,7 +2,7 @@
 
 use super::signals::ShutdownSignals;
 use crate::cli::{EXIT_CONFIG, EXIT_FAILED};
-use bedside::{BedsideConfig, Robot, api};
+use bedside::{BedsideSettings, Robot, api};
 use bedside_mission::{MissionEvent, MissionId, QueueState};
 use bedside_sim::SimHandle;
 use std::collections::BTreeSet;
@@ -35,7 +35,7 @@ pub struct ApiServer {
 /// starts the API. On failure it has printed why, stopped what it started, and returns the exit
 /// code: 2 if the backends cannot be opened, 1 otherwise.
 pub async fn start(
-    config: &BedsideConfig,
+    config: &BedsideSettings,
     serve: bool,
     can_log: Option<&Path>,
 ) -> Result<Started, ExitCode> {
@@ -92,7 +92,7 @@ pub async fn start(
 
 /// Reports what the database restored and, on a fresh queue only, queues the configuration's
 /// startup missions: a restored queue is this robot's, and queuing them again would repeat them.
-async fn queue_startup_missions(config: &BedsideConfig, robot: &Robot) -> BTreeSet<MissionId> {
+async fn queue_startup_missions(config: &BedsideSettings, robot: &Robot) -> BTreeSet<MissionId> {
     let restored = robot.missions.restored().clone();
     if restored.missions > 0 {
         say!(
@@ -121,7 +121,7 @@ async fn queue_startup_missions(config: &BedsideConfig, robot: &Robot) -> BTreeS
 
 /// The lines that say what is running: mode, backend, queue length, where the missions are kept
 /// and whether the queue is paused.
-async fn print_banner(config: &BedsideConfig, robot: &Robot, on_sim: bool) {
+async fn print_banner(config: &BedsideSettings, robot: &Robot, on_sim: bool) {
     let queued = match robot.missions.list().await {
         Ok(list) => list.iter().filter(|r| !r.state.is_finished()).count(),
         Err(_) => 0,
@@ -143,7 +143,7 @@ async fn print_banner(config: &BedsideConfig, robot: &Robot, on_sim: bool) {
 }
 
 /// Binds the API and serves it in a task; prints the readiness line the tests wait for.
-async fn start_api(config: &BedsideConfig, robot: &Robot) -> Result<ApiServer, String> {
+async fn start_api(config: &BedsideSettings, robot: &Robot) -> Result<ApiServer, String> {
     let listener = api::bind(&config.api)
         .await
         .map_err(|e| format!("cannot listen on {}: {e}", config.api.listen))?;

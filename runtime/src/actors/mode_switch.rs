@@ -63,7 +63,7 @@ impl ModeHandle {
 }
 
 /// The devices and actors the mode actor works with.
-pub struct ModeWiring {
+pub struct ModeParts {
     pub motion: MotionHandle,
     pub watchdog: WatchdogHandle,
     pub relocaliser: RelocaliserHandle,
@@ -71,8 +71,8 @@ pub struct ModeWiring {
     pub joystick: Option<(Box<dyn Joystick>, JoystickMapper)>,
 }
 
-pub fn spawn_modes(wiring: ModeWiring) -> (ModeHandle, JoinHandle<()>) {
-    let ModeWiring {
+pub fn spawn_modes(wiring: ModeParts) -> (ModeHandle, JoinHandle<()>) {
+    let ModeParts {
         motion,
         watchdog,
         relocaliser,
