@@ -36,7 +36,7 @@ use tokio::time::Instant;
 
 /// The OS scheduling options of the loop thread (`[sampler]` priority, lock_memory, cpu).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct RealtimeOptions {
+pub struct RealtimeConfig {
     /// SCHED_FIFO priority 1–99; 0 keeps the normal scheduler.
     pub priority: u8,
     pub lock_memory: bool,
@@ -117,7 +117,7 @@ impl Drop for ExitSignal {
 /// Starts the control thread, which owns the loop's parts from then on.
 pub async fn spawn_control_thread(
     parts: LoopParts,
-    options: RealtimeOptions,
+    options: RealtimeConfig,
 ) -> Result<Spawned, SpawnError> {
     let period = parts.config.period;
     let stop = Arc::new(AtomicBool::new(false));
@@ -197,7 +197,7 @@ pub async fn spawn_control_thread(
 
 /// Applies the options to the calling thread; each refusal is a warning, never an error: the
 /// loop still runs, just with less protection from the rest of the machine.
-fn apply_realtime(options: RealtimeOptions) -> RealtimeReport {
+fn apply_realtime(options: RealtimeConfig) -> RealtimeReport {
     let mut report = RealtimeReport::default();
     let mut outcome = |what: String, result: Result<(), std::io::Error>| match result {
         Ok(()) => report.lines.push(format!("{what}: applied")),
@@ -313,13 +313,18 @@ struct MonotonicClock {
 
 impl MonotonicClock {
     fn now() -> Self {
+        // The `Instant` is read *before* the clock: the pair maps an `Instant` to a clock time
+        // that is never earlier than the true one, so a sleep may end late by the gap between
+        // the two reads but never early. (Read the other way round, a thread preempted between
+        // the two reads woke every deadline early by as long as it was preempted: the unit test
+        // below caught it on a loaded machine.)
+        let anchor = Instant::now();
         let mut ts = libc::timespec {
             tv_sec: 0,
             tv_nsec: 0,
         };
         // SAFETY: `ts` is a valid, writable timespec.
         unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-        let anchor = Instant::now();
         Self {
             anchor,
             anchor_ns: i128::from(ts.tv_sec) * 1_000_000_000 + i128::from(ts.tv_nsec),
@@ -399,14 +404,14 @@ mod tests {
     #[test]
     fn refused_options_are_reported_not_fatal() {
         // CPU 1023 exists on no machine this runs on: the pin is refused and said so.
-        let report = apply_realtime(RealtimeOptions {
+        let report = apply_realtime(RealtimeConfig {
             cpu: Some(1023),
-            ..RealtimeOptions::default()
+            ..RealtimeConfig::default()
         });
         let pin = report.lines.iter().find(|l| l.contains("CPU 1023"));
         assert!(pin.is_some_and(|l| l.contains("not applied")), "{report:?}");
         // With no options asked for, only the timer slack (always set) is reported.
-        let report = apply_realtime(RealtimeOptions::default());
+        let report = apply_realtime(RealtimeConfig::default());
         assert_eq!(report.lines, vec!["timer slack 1 ns: applied".to_string()]);
     }
 
