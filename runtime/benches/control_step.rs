@@ -16,32 +16,21 @@ fn main() {
     divan::main();
 }
 
-/// The compiled-in defaults' platform and controller (config/default.toml).
-fn platform() -> PlatformSettings {
-    PlatformSettings {
-        wheel_base_mm: 600.0,
-        wheel_diameter_mm: 114.0,
-        mm_per_pulse: 2.0,
-        full_command_speed_mm_s: 500.0,
-        body_radius_mm: 380.0,
-        left_wheel_scale: 1.0,
-        right_wheel_scale: 1.0,
-    }
+/// The sections of `config/default.toml` the bench runs on, read from the file itself.
+#[derive(serde::Deserialize)]
+struct Defaults {
+    platform: PlatformSettings,
+    controller: ControllerSettings,
+}
+
+fn defaults() -> Defaults {
+    toml::from_str(include_str!("../../config/default.toml")).expect("config/default.toml reads")
 }
 
 fn controller(mode: ControllerMode) -> ControllerSettings {
     ControllerSettings {
         mode,
-        max_speed_mm_s: 300.0,
-        accel_mm_s2: 300.0,
-        creep_speed_mm_s: 30.0,
-        correction_window_mm: 4.0,
-        coupling_time_constant_ms: 100.0,
-        coupling_integral_time_ms: 400.0,
-        speed_loop_gain: 1.0,
-        speed_loop_integral_time_ms: 20.0,
-        settle_ms: 150,
-        correction_timeout_ms: 3000,
+        ..defaults().controller
     }
 }
 
@@ -55,7 +44,7 @@ const MODES: [ControllerMode; 3] = [
 /// case), with the wheels slightly unequal so that the cross-coupling has an error to act on.
 #[divan::bench(args = MODES)]
 fn controller_step_and_odometry_update(bencher: Bencher, mode: ControllerMode) {
-    let platform = platform();
+    let platform = defaults().platform;
     let params = controller(mode).params(&platform, 1.5, Duration::from_millis(50));
     let mut segment = SegmentController::new(params, WheelPair::splat(1_000_000_000));
     let geometry: Geometry = platform.geometry();

@@ -312,22 +312,7 @@ mod tests {
     use super::*;
     use crate::settings::tests::paper_platform;
 
-    /// `config/default.toml`'s `[controller]`.
-    pub(crate) fn defaults() -> ControllerSettings {
-        ControllerSettings {
-            mode: ControllerMode::CrossCoupledPi,
-            max_speed_mm_s: 300.0,
-            accel_mm_s2: 300.0,
-            creep_speed_mm_s: 30.0,
-            correction_window_mm: 4.0,
-            coupling_time_constant_ms: 100.0,
-            coupling_integral_time_ms: 400.0,
-            speed_loop_gain: 1.0,
-            speed_loop_integral_time_ms: 20.0,
-            settle_ms: 150,
-            correction_timeout_ms: 3000,
-        }
-    }
+    use crate::settings::tests::default_controller as defaults;
 
     fn keys(
         settings: &ControllerSettings,

@@ -31,7 +31,7 @@ pub use watchdog::WatchdogSettings;
 
 #[cfg(test)]
 pub(crate) mod tests {
-    use super::{Checker, PlatformSettings};
+    use super::{Checker, ControllerSettings, PlatformSettings};
 
     /// The keys `check` refuses, in order: what the section tests assert on.
     pub(crate) fn refused(check: impl FnOnce(&mut Checker)) -> Vec<String> {
@@ -40,16 +40,26 @@ pub(crate) mod tests {
         c.issues().iter().map(|i| i.key.clone()).collect()
     }
 
+    /// The sections of `config/default.toml` the core's tests use, read from the file itself so
+    /// that a test of "the defaults" cannot drift from them.
+    #[derive(serde::Deserialize)]
+    struct Defaults {
+        platform: PlatformSettings,
+        controller: ControllerSettings,
+    }
+
+    fn defaults() -> Defaults {
+        toml::from_str(include_str!("../../../config/default.toml"))
+            .expect("config/default.toml reads")
+    }
+
     /// `config/default.toml`'s `[platform]`: the paper's.
     pub(crate) fn paper_platform() -> PlatformSettings {
-        PlatformSettings {
-            wheel_base_mm: 600.0,
-            wheel_diameter_mm: 114.0,
-            mm_per_pulse: 2.0,
-            full_command_speed_mm_s: 500.0,
-            body_radius_mm: 380.0,
-            left_wheel_scale: 1.0,
-            right_wheel_scale: 1.0,
-        }
+        defaults().platform
+    }
+
+    /// `config/default.toml`'s `[controller]`.
+    pub(crate) fn default_controller() -> ControllerSettings {
+        defaults().controller
     }
 }
