@@ -133,6 +133,9 @@ impl Robot {
         store: MissionStore,
     ) -> Result<Robot, StartError> {
         let period = config.sampler.period();
+        // When a drive has arrived: sizes the controller's terminal band, and the navigator's and
+        // the queue's judgement of every drive.
+        let tolerance = config.navigation.tolerance(&config.platform);
         let mut actors = Actors::default();
         let track = |actors: &mut Actors, name, handle| actors.track(name, handle);
         // The watchdog needs the samples and the sampler needs the watchdog's reporter: the
@@ -173,11 +176,9 @@ impl Robot {
             period,
             overrun_limit: config.watchdog.overrun_limit_periods,
         };
-        let params = config.controller.params(
-            &config.platform,
-            config.navigation.tolerance(&config.platform).position_mm,
-            period,
-        );
+        let params = config
+            .controller
+            .params(&config.platform, tolerance.position_mm, period);
         // The motion stage is owned by the control loop, which calls it with each sample: sample
         // → step → command is one call chain, on one thread in the dedicated-thread loop.
         let (motion, motion_stage) = motion::motion(
@@ -223,7 +224,7 @@ impl Robot {
             geometry: config.platform.geometry(),
             motion: motion.clone(),
             odometer: odometer.clone(),
-            tolerance: config.navigation.tolerance(&config.platform),
+            tolerance,
         };
         let (relocaliser, task) =
             spawn_relocaliser(relocaliser_config(config), devices.range_finders, navigator);
@@ -247,7 +248,7 @@ impl Robot {
         };
         let queue = QueueConfig {
             geometry: config.platform.geometry(),
-            tolerance: config.navigation.tolerance(&config.platform),
+            tolerance,
             places: config.places.clone(),
             routes: config.routes.clone(),
             confirm_by: config.missions.confirm,

@@ -9,7 +9,7 @@
 
 use crate::actors::motion::{MotionError, MotionHandle, PlanOutcome};
 use crate::actors::odometer::OdometerHandle;
-pub use crate::arrival::Tolerance;
+use crate::arrival::Tolerance;
 use crate::arrival::{Arrival, misses};
 use crate::geometry::Geometry;
 use crate::planner::{self, Goal, PlanOptions};
