@@ -405,6 +405,7 @@ mod tests {
         let room = RoomSettings {
             width_mm: 5000.0,
             depth_mm: 4000.0,
+            obstacles: Vec::new(),
         };
         let mut c = Checker::new();
         r.check(&places(), &room, 380.0, &mut c);

@@ -25,6 +25,7 @@ pub mod plausibility;
 pub mod pose;
 pub mod range_fix;
 pub mod settings;
+pub mod text;
 pub mod timing;
 pub mod umbmark;
 pub mod wheels;

@@ -16,6 +16,7 @@
 use crate::geometry::Geometry;
 use crate::odometry::integrate_arc;
 use crate::pose::{Pose, wrap_angle};
+use crate::settings::MAX_ROOM_SIDE_MM;
 use crate::wheels::WheelPair;
 use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
@@ -96,11 +97,29 @@ impl Plan {
     }
 }
 
+/// The longest leg the planner makes: the diagonal of the largest room the configuration
+/// accepts ([`MAX_ROOM_SIDE_MM`] square). Every target and confirmed pose is checked against the
+/// room itself before it gets here (`RoomSettings::check_target`), so this is the last line of
+/// defence: a pose that got past them (a bug, odometry gone wild) is refused with an error
+/// instead of becoming a pulse count that saturates an `i64` and is driven at full command.
+pub const MAX_LEG_MM: f64 = MAX_ROOM_SIDE_MM * std::f64::consts::SQRT_2;
+
+/// The largest pulse count a step may have: every whole number up to it is exact in an `f64`,
+/// so the `as i64` casts below never saturate or round to a neighbour.
+const MAX_PULSES: f64 = (1u64 << 53) as f64;
+
 /// Why a plan could not be made.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PlanError {
     #[error("the {what} is not a finite number: {value}")]
     NotFinite { what: &'static str, value: f64 },
+    #[error(
+        "a leg of {distance_mm:.0} mm is longer than any room ({max_mm:.0} mm, the diagonal of \
+         the largest): the pose or the target is not in the room"
+    )]
+    TooLong { distance_mm: f64, max_mm: f64 },
+    #[error("a step of {pulses:.0} pulses is more than the counters can count ({MAX_PULSES})")]
+    TooManyPulses { pulses: f64 },
 }
 
 fn finite(what: &'static str, value: f64) -> Result<f64, PlanError> {
@@ -173,7 +192,14 @@ pub fn plan_with(
         let point = Point2::new(x, y);
 
         let offset = point - builder.pose.position();
-        if geometry.pulses_for_mm(offset.norm()).round() as i64 > 0 {
+        let distance_mm = finite("leg length", offset.norm())?;
+        if distance_mm > MAX_LEG_MM {
+            return Err(PlanError::TooLong {
+                distance_mm,
+                max_mm: MAX_LEG_MM,
+            });
+        }
+        if whole_pulses(geometry.pulses_for_mm(distance_mm))? > 0 {
             let forward = offset.y.atan2(offset.x);
             builder.backwards = options.reverse_where_shorter
                 && turning(&builder.pose, forward + PI, heading)
@@ -186,17 +212,28 @@ pub fn plan_with(
             builder.rotate(
                 wrap_angle(phi - builder.pose.heading_rad),
                 Aim::Toward(point),
-            );
-            builder.straight_to(point);
+            )?;
+            builder.straight_to(point)?;
         }
         if let Some(h) = heading {
-            builder.rotate(wrap_angle(h - builder.pose.heading_rad), Aim::Heading(h));
+            builder.rotate(wrap_angle(h - builder.pose.heading_rad), Aim::Heading(h))?;
         }
     }
     Ok(Plan {
         start,
         segments: builder.segments,
     })
+}
+
+/// A pulse count rounded to whole pulses, refused where the cast to `i64` would not be exact
+/// (a geometry with a vanishing `mm_per_pulse`; `[platform]`'s check refuses one first).
+fn whole_pulses(pulses: f64) -> Result<i64, PlanError> {
+    let rounded = pulses.round();
+    if rounded.is_finite() && rounded.abs() <= MAX_PULSES {
+        Ok(rounded as i64)
+    } else {
+        Err(PlanError::TooManyPulses { pulses })
+    }
 }
 
 /// How much a leg driven facing `phi` turns in all: to face it, and from it to `heading`.
@@ -233,7 +270,7 @@ impl Builder<'_> {
 
     /// Whole pulses per wheel of a straight leg from `from` that gets closest to `point`:
     /// the projection of the offset on the heading (never against the leg's direction).
-    fn straight_pulses(&self, from: &Pose, point: Point2<f64>) -> WheelPair<i64> {
+    fn straight_pulses(&self, from: &Pose, point: Point2<f64>) -> Result<WheelPair<i64>, PlanError> {
         let offset = point - from.position();
         let along = offset.x * from.heading_rad.cos() + offset.y * from.heading_rad.sin();
         let along = if self.backwards {
@@ -241,32 +278,37 @@ impl Builder<'_> {
         } else {
             along.max(0.0)
         };
-        self.geometry
-            .wheel_pulses_for_travel(WheelPair::splat(along))
-            .map(|p| p.round() as i64)
+        let pulses = self
+            .geometry
+            .wheel_pulses_for_travel(WheelPair::splat(along));
+        Ok(WheelPair::new(
+            whole_pulses(pulses.left)?,
+            whole_pulses(pulses.right)?,
+        ))
     }
 
-    fn rotate(&mut self, angle_rad: f64, aim: Aim) {
+    fn rotate(&mut self, angle_rad: f64, aim: Aim) -> Result<(), PlanError> {
         let travel = self.geometry.wheel_travel_for_rotation_mm(angle_rad);
         let ideal = self
             .geometry
             .wheel_pulses_for_travel(WheelPair::new(-travel, travel));
         let split = self.options.split_rotations;
-        let neighbours = |p: f64| {
+        let neighbours = |p: f64| -> Result<Vec<i64>, PlanError> {
             if split {
-                vec![p.floor() as i64, p.ceil() as i64]
+                Ok(vec![whole_pulses(p.floor())?, whole_pulses(p.ceil())?])
             } else {
-                vec![p.round() as i64]
+                Ok(vec![whole_pulses(p)?])
             }
         };
         let mut best: Option<(f64, WheelPair<i64>)> = None;
-        for left in neighbours(ideal.left) {
-            for right in neighbours(ideal.right) {
+        let (lefts, rights) = (neighbours(ideal.left)?, neighbours(ideal.right)?);
+        for &left in &lefts {
+            for &right in &rights {
                 let delta = WheelPair::new(left, right);
                 let after = self.moved(&self.pose, delta);
                 let miss = match aim {
                     Aim::Toward(point) => {
-                        let end = self.moved(&after, self.straight_pulses(&after, point));
+                        let end = self.moved(&after, self.straight_pulses(&after, point)?);
                         (end.position() - point).norm()
                     }
                     Aim::Heading(h) => {
@@ -291,15 +333,17 @@ impl Builder<'_> {
                 .rotation_for_travel_difference(travel.right - travel.left);
             self.push(delta, SegmentKind::Rotate { angle_rad });
         }
+        Ok(())
     }
 
-    fn straight_to(&mut self, point: Point2<f64>) {
-        let delta = self.straight_pulses(&self.pose, point);
+    fn straight_to(&mut self, point: Point2<f64>) -> Result<(), PlanError> {
+        let delta = self.straight_pulses(&self.pose, point)?;
         if delta != WheelPair::splat(0) {
             let travel = self.geometry.wheel_travel_mm(delta);
             let distance_mm = (travel.left + travel.right) / 2.0;
             self.push(delta, SegmentKind::Straight { distance_mm });
         }
+        Ok(())
     }
 
     fn push(&mut self, delta: WheelPair<i64>, kind: SegmentKind) {
@@ -448,6 +492,42 @@ mod tests {
             err,
             Err(PlanError::NotFinite { what: "goal x", .. })
         ));
+    }
+
+    /// The issue's drive of 18446744073709551616 mm: a goal a million kilometres away (or a
+    /// start there) is refused, not cast to a saturated pulse count.
+    #[test]
+    fn a_leg_longer_than_any_room_is_refused_not_saturated() {
+        let far = Goal {
+            x_mm: 1e12,
+            y_mm: -5.0,
+            heading_rad: None,
+        };
+        let err = plan(&G, Pose::new(700.0, 700.0, 0.0), &[far]).unwrap_err();
+        assert!(matches!(err, PlanError::TooLong { .. }), "{err}");
+        let err = plan(&G, Pose::new(1e308, 0.0, 0.0), &[Pose::new(-1e308, 0.0, 0.0).into()]);
+        assert!(
+            matches!(err, Err(PlanError::NotFinite { what: "leg length", .. })),
+            "{err:?}"
+        );
+        let diagonal = Goal {
+            x_mm: MAX_ROOM_SIDE_MM,
+            y_mm: MAX_ROOM_SIDE_MM,
+            heading_rad: None,
+        };
+        assert!(plan(&G, Pose::default(), &[diagonal]).is_ok());
+    }
+
+    /// A geometry whose pulse is vanishingly small turns an ordinary leg into more pulses than an
+    /// `f64` counts exactly: refused, not rounded into a wrong count.
+    #[test]
+    fn a_step_of_more_pulses_than_are_exact_is_refused() {
+        let fine = Geometry {
+            mm_per_pulse: 1e-15,
+            ..G
+        };
+        let err = plan(&fine, Pose::default(), &[Pose::new(1000.0, 0.0, 0.0).into()]);
+        assert!(matches!(err, Err(PlanError::TooManyPulses { .. })), "{err:?}");
     }
 
     /// The 4 × 4 m square driven from the whole-pulse targets returns close to the start;

@@ -89,6 +89,7 @@ mod tests {
             room: RoomSettings {
                 width_mm: 6000.0,
                 depth_mm: 4000.0,
+                obstacles: Vec::new(),
             },
             boxes: vec![BoxSettings {
                 name: "bed".into(),

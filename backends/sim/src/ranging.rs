@@ -113,6 +113,7 @@ mod tests {
             room: RoomSettings {
                 width_mm: 5000.0,
                 depth_mm: 4000.0,
+                obstacles: Vec::new(),
             },
             boxes: Vec::new(),
         }

@@ -6,6 +6,12 @@ use bedside_runtime::settings::{Checker, PlaceSettings, PlatformSettings, RoomSe
 use bedside_runtime::wheels::Wheel;
 use serde::{Deserialize, Serialize};
 
+/// The shortest physics sub-step: finer buys no accuracy (contacts resolve in micrometres)
+/// and costs a simulated second a hundred thousand steps.
+pub const MIN_STEP_MS: f64 = 0.01;
+/// The longest: coarser would let the body pass through a bumper's travel in one step.
+pub const MAX_STEP_MS: f64 = 20.0;
+
 /// `[sim]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -108,16 +114,9 @@ pub struct SlipSettings {
     pub seed: u64,
 }
 
-/// An axis-aligned rectangular obstacle (a bed, a cabinet) in room coordinates.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct BoxSettings {
-    pub name: String,
-    pub x_min_mm: f64,
-    pub y_min_mm: f64,
-    pub x_max_mm: f64,
-    pub y_max_mm: f64,
-}
+/// An obstacle only the simulator knows about: the runtime's own obstacle type, so that a box
+/// moved from `[[sim.boxes]]` to `[[room.obstacles]]` (made known to the planner) reads the same.
+pub use bedside_runtime::settings::ObstacleSettings as BoxSettings;
 
 /// Extra friction on one wheel (the paper's asymmetric load, Figs. 6 and 7).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -271,10 +270,15 @@ impl SimSettings {
 
     /// Records every value that is invalid on its own or against the room.
     pub fn check(&self, room: &RoomSettings, c: &mut Checker) {
-        c.positive("sim.step_ms", self.step_ms, "milliseconds");
-        if self.step_ms > 20.0 {
-            c.invalid("sim.step_ms", self.step_ms, "at most 20 milliseconds");
-        }
+        // The world refuses nothing itself (it keeps the step in this range so that a bug
+        // cannot hang it): the range is enforced here, where a value outside it is an error.
+        c.within(
+            "sim.step_ms",
+            self.step_ms,
+            MIN_STEP_MS,
+            MAX_STEP_MS,
+            "milliseconds",
+        );
         c.positive(
             "sim.motor_time_constant_ms",
             self.motor_time_constant_ms,
@@ -321,12 +325,13 @@ impl SimSettings {
             f.check(&format!("sim.faults[{i}]"), c);
         }
         for (i, b) in self.boxes.iter().enumerate() {
-            check_box(b, &format!("sim.boxes[{i}]"), room, c);
-            if self.boxes[..i].iter().any(|other| other.name == b.name) {
+            b.check(&format!("sim.boxes[{i}]"), room, c);
+            let named_before = |other: &BoxSettings| other.name == b.name;
+            if self.boxes[..i].iter().any(named_before) || room.obstacles.iter().any(named_before) {
                 c.invalid(
                     format!("sim.boxes[{i}].name"),
                     &b.name,
-                    "a name no other box has",
+                    "a name no other box or room obstacle has",
                 );
             }
         }
@@ -419,25 +424,6 @@ fn within_room<const N: usize>(
     }
 }
 
-fn check_box(b: &BoxSettings, key: &str, room: &RoomSettings, c: &mut Checker) {
-    let corners = [
-        ("x_min_mm", b.x_min_mm),
-        ("y_min_mm", b.y_min_mm),
-        ("x_max_mm", b.x_max_mm),
-        ("y_max_mm", b.y_max_mm),
-    ];
-    within_room(c, key, corners, room);
-    for (axis, min, max) in [("x", b.x_min_mm, b.x_max_mm), ("y", b.y_min_mm, b.y_max_mm)] {
-        if min >= max {
-            c.invalid(
-                format!("{key}.{axis}_max_mm"),
-                max,
-                format!("more than {axis}_min_mm ({min})"),
-            );
-        }
-    }
-}
-
 fn check_load(load: &LoadSettings, key: &str, c: &mut Checker) {
     below_one(c, &format!("{key}.fraction"), load.fraction);
     match load.kind {
@@ -510,6 +496,23 @@ mod tests {
             "sim.loads[1].to_mm",
         ];
         assert_eq!(keys(&s), expected);
+    }
+
+    /// The issue's `sim.step_ms = 0.000001` was clamped by the world without a word.
+    #[test]
+    fn a_step_finer_than_the_world_takes_is_refused_not_clamped() {
+        for step_ms in [0.000001, 0.0, 20.5] {
+            let s = SimSettings {
+                step_ms,
+                ..SimSettings::paper()
+            };
+            assert_eq!(keys(&s), ["sim.step_ms"], "{step_ms}");
+        }
+        let finest = SimSettings {
+            step_ms: MIN_STEP_MS,
+            ..SimSettings::paper()
+        };
+        assert!(keys(&finest).is_empty());
     }
 
     #[test]

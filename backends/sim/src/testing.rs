@@ -21,6 +21,7 @@ pub fn room() -> RoomSettings {
     RoomSettings {
         width_mm: 6000.0,
         depth_mm: 4000.0,
+        obstacles: Vec::new(),
     }
 }
 

@@ -120,11 +120,22 @@ impl SimWorld {
         start: Pose,
     ) -> Self {
         let nominal_radius_mm = platform.wheel_diameter_mm / 2.0;
-        let step_ms = usable(settings.step_ms, 0.01, 20.0);
+        let step_ms = usable(
+            settings.step_ms,
+            crate::settings::MIN_STEP_MS,
+            crate::settings::MAX_STEP_MS,
+        );
         let true_radius = |d: Option<f64>| d.unwrap_or(platform.wheel_diameter_mm) / 2.0;
         let obstacles = Obstacles {
             room: room.clone(),
-            boxes: settings.boxes.clone(),
+            // The furniture the runtime knows is in the world too, with the boxes only the
+            // simulator knows.
+            boxes: room
+                .obstacles
+                .iter()
+                .chain(&settings.boxes)
+                .cloned()
+                .collect(),
         };
         let bumpers = obstacles.bumpers(&start, platform.body_radius_mm);
         let clearance_mm = obstacles.clearance(start.position());

@@ -2,6 +2,7 @@
 
 use super::{Checker, RoomSettings};
 use crate::pose::Pose;
+use crate::text::{Escaped, MAX_NAME_CHARS, check_text};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -24,7 +25,8 @@ impl PlaceSettings {
 /// renew its absolute position).
 pub type Places = BTreeMap<String, PlaceSettings>;
 
-/// Checks that every place is a finite pose whose body fits in the room, and that `home` exists.
+/// Checks that every place has a printable name and is a finite pose whose body fits in the
+/// room clear of its known obstacles, and that `home` exists.
 pub fn check_places(places: &Places, room: &RoomSettings, body_radius_mm: f64, c: &mut Checker) {
     if !places.contains_key("home") {
         c.invalid(
@@ -34,20 +36,23 @@ pub fn check_places(places: &Places, room: &RoomSettings, body_radius_mm: f64, c
         );
     }
     for (name, place) in places {
-        let key = format!("places.{name}");
-        if !(place.x_mm.is_finite() && place.y_mm.is_finite() && place.heading_deg.is_finite()) {
+        let key = format!("places.{}", Escaped(name));
+        if let Err(e) = check_text(name, MAX_NAME_CHARS) {
+            c.invalid(&key, "(its name)", format!("a printable name, but the name {e}"));
+            continue;
+        }
+        if let Err(e) =
+            room.check_target(place.x_mm, place.y_mm, place.heading_deg, body_radius_mm)
+        {
+            let key = match e.field() {
+                Some(field) => format!("{key}.{field}"),
+                None => key,
+            };
             c.invalid(
-                &key,
-                format!("{place:?}"),
-                "finite x_mm, y_mm and heading_deg",
-            );
-        } else if !room.fits(place.x_mm, place.y_mm, body_radius_mm) {
-            c.invalid(
-                &key,
+                key,
                 format!("({} mm, {} mm)", place.x_mm, place.y_mm),
                 format!(
-                    "a point at least the body radius ({body_radius_mm} mm) inside the {} × {} mm room",
-                    room.width_mm, room.depth_mm
+                    "a place the robot's {body_radius_mm} mm footprint fits at, but {e}"
                 ),
             );
         }
@@ -86,7 +91,20 @@ mod tests {
         ]);
         assert_eq!(
             refused(|c| check_places(&places, &room(), 380.0, c)),
-            ["places.corner", "places.nowhere"]
+            ["places.corner", "places.nowhere.x_mm"]
+        );
+    }
+
+    #[test]
+    fn a_place_in_a_known_obstacle_or_with_an_unprintable_name_is_refused() {
+        let places = Places::from([
+            ("home".to_string(), at(700.0, 700.0)),
+            ("in-bed".to_string(), at(4300.0, 1000.0)),
+            ("bad\nname".to_string(), at(1000.0, 1000.0)),
+        ]);
+        assert_eq!(
+            refused(|c| check_places(&places, &room(), 380.0, c)),
+            ["places.bad\\nname", "places.in-bed"]
         );
     }
 }
