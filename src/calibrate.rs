@@ -113,6 +113,7 @@ pub fn umbmark_on_sim(
     config.room.depth_mm = room;
     config.places.retain(|name, _| name == "home");
     // The benchmark rooms are empty: every straight line is clear.
+    config.room.obstacles.clear();
     config.routes = Default::default();
     if let Some(sim) = config.sim.as_mut() {
         sim.boxes.clear();

@@ -250,6 +250,7 @@ impl Robot {
             geometry: config.platform.geometry(),
             tolerance,
             places: config.places.clone(),
+            bounds: config.room_bounds(),
             routes: config.routes.clone(),
             confirm_by: config.missions.confirm,
             load_dwell: config.missions.load_dwell(),

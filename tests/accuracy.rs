@@ -68,6 +68,7 @@ fn the_four_metre_square_closes_within_a_few_pulses() {
     config.room.depth_mm = 5000.0;
     config.places.retain(|n, _| n == "home");
     config.routes = Default::default();
+    config.room.obstacles.clear();
     config.sim.as_mut().unwrap().boxes.clear();
     let start = Pose::new(500.0, 500.0, 0.0);
     let goals: Vec<Goal> = [

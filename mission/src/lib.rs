@@ -22,7 +22,9 @@ pub mod store;
 pub use book::{MissionRecord, OffTargetDrive};
 pub use events::{MissionEvent, QueueState};
 pub use handle::MissionHandle;
-pub use mission::{Confirmation, Mission, MissionError, MissionId, MissionState, Priority, Target};
+pub use mission::{
+    Confirmation, ItemName, Mission, MissionError, MissionId, MissionState, Priority, Target,
+};
 pub use queue::{POSITION_UNKNOWN, QueueConfig, QueueParts, Restored, spawn_mission_queue};
 pub use routes::{RouteMap, RouteSettings, WaypointSettings};
 pub use settings::{ConfirmBy, MissionSettings};

@@ -34,7 +34,7 @@ use bedside_runtime::arrival::Tolerance;
 use bedside_runtime::geometry::Geometry;
 use bedside_runtime::mode::Mode;
 use bedside_runtime::pose::{Pose, wrap_angle};
-use bedside_runtime::settings::Places;
+use bedside_runtime::settings::{Places, RoomBounds};
 use std::future::Future;
 use std::pin::Pin;
 use std::sync::Arc;
@@ -53,6 +53,8 @@ pub struct QueueConfig {
     /// When a drive counts as arrived (else a correction move follows).
     pub tolerance: Tolerance,
     pub places: Places,
+    /// What every go-to target and pose confirmation is checked against.
+    pub bounds: RoomBounds,
     pub routes: RouteSettings,
     pub confirm_by: ConfirmBy,
     pub load_dwell: Duration,
@@ -338,7 +340,7 @@ impl QueueActor {
         priority: Priority,
         inserted_by_policy: Option<String>,
     ) -> Result<MissionRecord, MissionError> {
-        mission.steps(&self.config.places)?;
+        mission.check(&self.config.places, &self.config.bounds)?;
         self.routes.check(&mission, &self.config.places)?;
         let mut record = MissionRecord::new(MissionId(self.next_id), mission, priority);
         record.inserted_by_policy = inserted_by_policy;
@@ -382,6 +384,12 @@ impl QueueActor {
     }
 
     async fn confirm_pose(&mut self, pose: Option<Pose>) -> Result<Pose, MissionError> {
+        if let Some(pose) = &pose {
+            self.config
+                .bounds
+                .check_position(pose)
+                .map_err(|reason| MissionError::bad_pose("", reason))?;
+        }
         let pose = pose.unwrap_or_else(|| self.odometer.pose());
         let mut estimate = self.odometer.subscribe();
         estimate.borrow_and_update();

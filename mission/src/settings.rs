@@ -4,7 +4,8 @@
 use crate::mission::Mission;
 use crate::policy::HomePolicy;
 use crate::routes::{RouteMap, RouteSettings};
-use bedside_runtime::settings::{Checker, Places};
+use crate::mission::MissionError;
+use bedside_runtime::settings::{Checker, Places, RoomBounds};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::time::Duration;
@@ -44,6 +45,18 @@ pub struct MissionSettings {
     pub database: Option<PathBuf>,
 }
 
+/// The key of startup mission `i`, down to the field the error is about where it names one
+/// (`missions.startup[0].item`), so that the message points at what to fix.
+fn startup_key(i: usize, e: &MissionError) -> String {
+    let mission = format!("missions.startup[{i}]");
+    match e {
+        MissionError::BadPose { field, .. } => format!("{mission}.{field}"),
+        MissionError::BadItem(_) => format!("{mission}.item"),
+        MissionError::FetchToItsSource(_) => format!("{mission}.to"),
+        _ => mission,
+    }
+}
+
 impl MissionSettings {
     pub fn load_dwell(&self) -> Duration {
         Duration::from_millis(self.load_dwell_ms)
@@ -56,15 +69,21 @@ impl MissionSettings {
         }
     }
 
-    pub fn check(&self, places: &Places, routes: &RouteSettings, c: &mut Checker) {
+    pub fn check(
+        &self,
+        places: &Places,
+        routes: &RouteSettings,
+        bounds: &RoomBounds,
+        c: &mut Checker,
+    ) {
         let map = RouteMap::new(places, routes);
         for (i, mission) in self.startup.iter().enumerate() {
             if let Err(e) = mission
-                .steps(places)
+                .check(places, bounds)
                 .and_then(|_| map.check(mission, places))
             {
                 c.invalid(
-                    format!("missions.startup[{i}]"),
+                    startup_key(i, &e),
                     mission,
                     format!("a mission the robot can do, but {e}"),
                 );

@@ -35,8 +35,9 @@ impl From<MissionError> for ApiError {
     fn from(e: MissionError) -> Self {
         let status = match &e {
             MissionError::UnknownPlace { .. }
-            | MissionError::BadPose(_)
-            | MissionError::EmptyItem
+            | MissionError::BadPose { .. }
+            | MissionError::BadItem(_)
+            | MissionError::FetchToItsSource(_)
             | MissionError::Unreachable { .. } => StatusCode::UNPROCESSABLE_ENTITY,
             MissionError::NotFound(_) => StatusCode::NOT_FOUND,
             MissionError::AlreadyFinished(_)

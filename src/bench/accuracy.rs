@@ -272,6 +272,7 @@ fn prepared(
     config.room.depth_mm = depth_mm;
     config.places.retain(|name, _| name == "home");
     // The benchmark rooms are empty: every straight line is clear.
+    config.room.obstacles.clear();
     config.routes = Default::default();
     let sim = config
         .sim

@@ -175,7 +175,7 @@ pub fn errands(config: &BedsideSettings) -> Result<Vec<Mission>, DriftError> {
         .keys()
         .filter(|name| *name != "home" && *name != DEFAULT_DESTINATION)
         .map(|from| Mission::Fetch {
-            item: format!("item from {from}"),
+            item: format!("item from {from}").into(),
             from: from.clone(),
             to: None,
         })

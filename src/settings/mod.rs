@@ -12,6 +12,17 @@
 //!
 //! Validation collects every invalid value (key, value, what is allowed); the CLI prints them all
 //! and exits with code 2 before anything is started.
+//!
+//! # Strict reading
+//!
+//! The `config` crate layers the sources, but its own deserializer is lenient: it ignores extra
+//! elements of a fixed-length array (`home.wall_directions_deg = [0, 90, 45]` read as
+//! `[0, 90]`), rounds a fractional whole number (`sampler.period_ms = 50.5` ran at 51 ms), and
+//! prints key paths as `missions.startup[0]kind`. So the layered result is taken out of it as a
+//! plain JSON value and deserialised from that with `serde_json`'s strict deserializer, through
+//! `serde_path_to_error`, which names the key of any refusal exactly (`missions.startup[0].to`).
+//! Each file is also parsed with the `toml` crate first, whose errors carry the line; a number
+//! too large for TOML is reported with the key it was written under.
 
 use crate::api::ApiSettings;
 use crate::backends::Backends;
@@ -23,8 +34,8 @@ use bedside_linux::LinuxSettings;
 use bedside_mission::{MissionSettings, RouteSettings};
 use bedside_runtime::settings::{
     Checker, ControllerSettings, HomeSettings, Invalid, JoystickSettings, NavigationSettings,
-    Places, PlatformSettings, RangingSettings, RoomSettings, SamplerSettings, WatchdogSettings,
-    check_places, check_relocalisation,
+    Places, PlatformSettings, RangingSettings, RoomBounds, RoomSettings, SamplerSettings,
+    WatchdogSettings, check_places, check_relocalisation,
 };
 use bedside_sim::SimSettings;
 use bedside_socketcan::OdriveSettings;
@@ -99,10 +110,18 @@ pub enum ConfigError {
     /// the bench work) builds it from a `toml` error; move that to a typed variant with it.
     #[error("cannot read the configuration: {0}")]
     Load(String),
+    /// A file is not TOML (or a number in it is too large for TOML's 64 bits).
+    #[error("cannot read {}: {message}", .path.display())]
+    Syntax { path: PathBuf, message: String },
+    /// The layers are TOML but a value does not fit its key (a wrong type, an unknown key, an
+    /// array of the wrong length).
+    #[error("cannot read the configuration: `{key}`: {message}")]
+    Value { key: String, message: String },
     #[error(
-        "missing section [{0}]: the file says inherit_defaults = false, so it must be complete"
+        "missing section(s) {}: the file says inherit_defaults = false, so it must be complete",
+        .0.iter().map(|s| format!("[{s}]")).collect::<Vec<_>>().join(", ")
     )]
-    MissingSection(String),
+    MissingSections(Vec<String>),
     #[error("invalid configuration:\n{}", list(.0))]
     Invalid(Vec<Invalid>),
 }
@@ -144,6 +163,9 @@ impl BedsideSettings {
     ) -> Result<Self, ConfigError> {
         let env = env.prefix_separator("__").separator("__").try_parsing(true);
         let mut builder = Config::builder();
+        for path in files {
+            check_syntax(path)?;
+        }
         // The first file decides whether the defaults are the base.
         let inherit = match files.first() {
             Some(path) => inherits_defaults(path)?,
@@ -163,13 +185,21 @@ impl BedsideSettings {
             );
         }
         let layered = builder.add_source(env).build()?;
+        if !inherit {
+            let missing: Vec<String> = required_sections()
+                .into_iter()
+                .filter(|section| layered.get::<config::Value>(section).is_err())
+                .collect();
+            if !missing.is_empty() {
+                return Err(ConfigError::MissingSections(missing));
+            }
+        }
+        let value: serde_json::Value = layered.try_deserialize()?;
         let config: BedsideSettings =
-            layered
-                .try_deserialize()
-                .map_err(|e| match missing_field(&e.to_string()) {
-                    Some(section) if !inherit => ConfigError::MissingSection(section),
-                    _ => ConfigError::Read(e),
-                })?;
+            serde_path_to_error::deserialize(value).map_err(|e| ConfigError::Value {
+                key: e.path().to_string(),
+                message: e.into_inner().to_string(),
+            })?;
         config.validate()?;
         Ok(config)
     }
@@ -208,7 +238,8 @@ impl BedsideSettings {
             self.platform.body_radius_mm,
             &mut c,
         );
-        self.missions.check(&self.places, &self.routes, &mut c);
+        self.missions
+            .check(&self.places, &self.routes, &self.room_bounds(), &mut c);
         self.api.check(&mut c);
         if self.controller.max_speed_mm_s > self.platform.full_command_speed_mm_s {
             c.invalid(
@@ -222,6 +253,14 @@ impl BedsideSettings {
         }
         backends.check(self, &mut c);
         c.into_result().map_err(ConfigError::Invalid)
+    }
+
+    /// The room and the robot's footprint, which every target and confirmed pose must fit.
+    pub fn room_bounds(&self) -> RoomBounds {
+        RoomBounds {
+            room: self.room.clone(),
+            body_radius_mm: self.platform.body_radius_mm,
+        }
     }
 
     /// The whole configuration as TOML, e.g. to show what the layers resolved to.
@@ -244,18 +283,69 @@ fn inherits_defaults(path: &Path) -> Result<bool, ConfigError> {
     }
 }
 
-/// Extracts `name` from the `config` crate's `missing configuration field "name"` (or serde's
-/// own "missing field `name`").
-fn missing_field(message: &str) -> Option<String> {
-    for (open, close) in [
-        ("missing configuration field \"", '"'),
-        ("missing field `", '`'),
-    ] {
-        if let Some(rest) = message.split(open).nth(1) {
-            return rest.split(close).next().map(str::to_string);
-        }
+/// The sections a complete file must have, found from [`BedsideSettings`] itself rather than
+/// kept as a list beside it: a top-level table of the defaults is required when the defaults
+/// without it no longer deserialise for want of it.
+fn required_sections() -> Vec<String> {
+    let Ok(defaults) = toml::from_str::<toml::Table>(DEFAULT_TOML) else {
+        return Vec::new();
+    };
+    defaults
+        .keys()
+        .filter(|section| {
+            let mut without = defaults.clone();
+            without.remove(section.as_str());
+            toml::Value::Table(without)
+                .try_into::<BedsideSettings>()
+                .is_err_and(|e| e.message().contains(&format!("missing field `{section}`")))
+        })
+        .cloned()
+        .collect()
+}
+
+/// Parses `path` as TOML on its own, for an error that says where: the `config` crate keeps
+/// only the parser's message (`number too large to fit in target type in f.toml`). A file
+/// that cannot be read is left to the `config` crate, which names it.
+fn check_syntax(path: &Path) -> Result<(), ConfigError> {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Ok(());
+    };
+    let Err(e) = toml::from_str::<toml::Table>(&text) else {
+        return Ok(());
+    };
+    let key = e
+        .span()
+        .and_then(|span| key_at(&text, span.start))
+        .map(|key| format!("`{key}`: "))
+        .unwrap_or_default();
+    let message = format!("{key}{}", e.to_string().trim_end());
+    Err(ConfigError::Syntax {
+        path: path.to_path_buf(),
+        message,
+    })
+}
+
+/// The dotted key whose value starts at byte `at` of a TOML document, when the line reads
+/// `key = value` under a `[table]` header (or at the top): how an error at a value is named.
+fn key_at(text: &str, at: usize) -> Option<String> {
+    let before = text.get(..at)?;
+    let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+    let line = text.get(line_start..)?.lines().next()?;
+    let (name, _) = line.split_once('=')?;
+    let name = name.trim();
+    if name.is_empty() || name.starts_with('[') || name.contains(['{', '"', '\'']) {
+        return None;
     }
-    None
+    let table = before[..line_start]
+        .lines()
+        .rev()
+        .map(str::trim)
+        .find(|l| l.starts_with('['))
+        .map(|header| header.trim_matches(|c| c == '[' || c == ']').trim().to_string());
+    Some(match table {
+        Some(table) => format!("{table}.{name}"),
+        None => name.to_string(),
+    })
 }
 
 #[cfg(test)]

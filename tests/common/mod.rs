@@ -28,6 +28,7 @@ pub fn empty_room(width: f64, depth: f64, home: PlaceSettings) -> BedsideSetting
     c.places.clear();
     c.places.insert("home".into(), home);
     c.routes = Default::default();
+    c.room.obstacles.clear();
     c.sim.as_mut().expect("defaults have [sim]").boxes.clear();
     // A home anywhere in an empty room need not face a corner: no range finders, so a home
     // mission only drives home (re-localisation has its own tests, in the default room).

@@ -12,6 +12,10 @@ pub const MIN_STEP_MS: f64 = 0.01;
 /// The longest: coarser would let the body pass through a bumper's travel in one step.
 pub const MAX_STEP_MS: f64 = 20.0;
 
+/// The range of a motor's time constant the world integrates stably (it keeps the value in it).
+pub const MIN_MOTOR_TIME_CONSTANT_MS: f64 = 0.001;
+pub const MAX_MOTOR_TIME_CONSTANT_MS: f64 = 1e9;
+
 /// `[sim]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -279,9 +283,11 @@ impl SimSettings {
             MAX_STEP_MS,
             "milliseconds",
         );
-        c.positive(
+        c.within(
             "sim.motor_time_constant_ms",
             self.motor_time_constant_ms,
+            MIN_MOTOR_TIME_CONSTANT_MS,
+            MAX_MOTOR_TIME_CONSTANT_MS,
             "milliseconds",
         );
         below_one(c, "sim.friction", self.friction);

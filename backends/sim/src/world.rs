@@ -142,7 +142,11 @@ impl SimWorld {
         let step = Duration::from_secs_f64(step_ms / 1000.0);
         let motor = Motor {
             full_speed_rad_s: platform.full_command_speed_mm_s / nominal_radius_mm,
-            time_constant_s: usable(settings.motor_time_constant_ms / 1000.0, 1e-6, 1e6),
+            time_constant_s: usable(
+                settings.motor_time_constant_ms,
+                crate::settings::MIN_MOTOR_TIME_CONSTANT_MS,
+                crate::settings::MAX_MOTOR_TIME_CONSTANT_MS,
+            ) / 1000.0,
         };
         let seed = settings.seed;
         let motors = settings

@@ -41,24 +41,22 @@ impl PlatformSettings {
         }
     }
 
+    /// Each dimension within what a wheeled base can be: far wider than any real robot, narrow
+    /// enough that a typo (metres as millimetres, a pulse of 1e-300 mm) is refused here instead
+    /// of turning into pulse counts no counter holds.
     pub fn check(&self, c: &mut Checker) {
-        c.positive("platform.wheel_base_mm", self.wheel_base_mm, "millimetres");
-        c.positive(
-            "platform.wheel_diameter_mm",
-            self.wheel_diameter_mm,
-            "millimetres",
-        );
-        c.positive("platform.mm_per_pulse", self.mm_per_pulse, "millimetres");
-        c.positive(
+        let mm = "millimetres";
+        c.within("platform.wheel_base_mm", self.wheel_base_mm, 10.0, 10_000.0, mm);
+        c.within("platform.wheel_diameter_mm", self.wheel_diameter_mm, 1.0, 5_000.0, mm);
+        c.within("platform.mm_per_pulse", self.mm_per_pulse, 0.0001, 1_000.0, mm);
+        c.within(
             "platform.full_command_speed_mm_s",
             self.full_command_speed_mm_s,
+            1.0,
+            20_000.0,
             "millimetres per second",
         );
-        c.positive(
-            "platform.body_radius_mm",
-            self.body_radius_mm,
-            "millimetres",
-        );
+        c.within("platform.body_radius_mm", self.body_radius_mm, 10.0, 10_000.0, mm);
         if self.body_radius_mm.is_finite()
             && self.wheel_base_mm.is_finite()
             && self.body_radius_mm * 2.0 < self.wheel_base_mm
@@ -82,6 +80,19 @@ mod tests {
     #[test]
     fn the_papers_platform_passes() {
         assert!(refused(|c| paper_platform().check(c)).is_empty());
+    }
+
+    #[test]
+    fn dimensions_beyond_any_wheeled_base_are_refused() {
+        let p = super::PlatformSettings {
+            mm_per_pulse: 1e-300,
+            wheel_diameter_mm: 114e6,
+            ..paper_platform()
+        };
+        assert_eq!(
+            refused(|c| p.check(c)),
+            ["platform.wheel_diameter_mm", "platform.mm_per_pulse"]
+        );
     }
 
     #[test]

@@ -43,7 +43,8 @@ impl SamplerSettings {
     }
 
     pub fn check(&self, c: &mut Checker) {
-        if !(1..=1000).contains(&self.period_ms) {
+        let period_ok = (1..=1000).contains(&self.period_ms);
+        if !period_ok {
             c.invalid(
                 "sampler.period_ms",
                 self.period_ms,
@@ -64,13 +65,15 @@ impl SamplerSettings {
         {
             c.invalid("sampler.cpu", cpu, format!("a CPU number below {MAX_CPUS}"));
         }
-        if self.wake_ahead_us >= self.period_ms.saturating_mul(1000) {
+        // Against a period that is itself refused, a wake-ahead is neither right nor wrong:
+        // saying it is too long for a 0 ms period only hides the one error to fix.
+        if period_ok && self.wake_ahead_us >= self.period_ms * 1000 {
             c.invalid(
                 "sampler.wake_ahead_us",
                 self.wake_ahead_us,
                 format!(
                     "fewer microseconds than the period ({} µs)",
-                    self.period_ms.saturating_mul(1000)
+                    self.period_ms * 1000
                 ),
             );
         }
@@ -114,14 +117,18 @@ mod tests {
     #[test]
     fn a_period_out_of_range_and_a_wake_ahead_of_a_whole_period_are_refused() {
         assert!(refused(|c| defaults().check(c)).is_empty());
+        // The issue's `period_ms = 0`: one error, not a spurious `wake_ahead_us` with it.
         let s = SamplerSettings {
             period_ms: 0,
             ..defaults()
         };
-        assert_eq!(
-            refused(|c| s.check(c)),
-            ["sampler.period_ms", "sampler.wake_ahead_us"]
-        );
+        assert_eq!(refused(|c| s.check(c)), ["sampler.period_ms"]);
+        let s = SamplerSettings {
+            loop_kind: LoopKind::DedicatedThread,
+            wake_ahead_us: 50_000,
+            ..defaults()
+        };
+        assert_eq!(refused(|c| s.check(c)), ["sampler.wake_ahead_us"]);
     }
 
     #[test]
