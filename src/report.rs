@@ -5,6 +5,7 @@
 
 use bedside_mission::{MissionRecord, MissionState};
 use bedside_runtime::pose::Pose;
+use bedside_runtime::text::Escaped;
 
 /// One finished mission with the simulator's ground truth, if any.
 #[derive(Debug, Clone)]
@@ -39,11 +40,15 @@ fn error_cell(commanded: Option<Pose>, actual: Option<Pose>) -> String {
 fn state_cell(state: &MissionState) -> String {
     match state {
         MissionState::Done => "done".into(),
-        MissionState::Failed { reason } => format!("FAILED: {reason}"),
+        MissionState::Failed { reason } => format!("FAILED: {}", Escaped(reason)),
         MissionState::Cancelled => "cancelled".into(),
         MissionState::Queued => "queued".into(),
-        MissionState::Active { description, .. } => format!("active: {description}"),
-        MissionState::Interrupted { during } => format!("interrupted during: {during}"),
+        MissionState::Active { description, .. } => {
+            format!("active: {}", Escaped(description))
+        }
+        MissionState::Interrupted { during } => {
+            format!("interrupted during: {}", Escaped(during))
+        }
     }
 }
 

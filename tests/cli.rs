@@ -26,7 +26,7 @@ fn bad_values_exit_2_naming_key_value_and_what_is_allowed() {
             "[platform]\nwheel_base_mm = -600.0\n",
             "platform.wheel_base_mm",
             "-600",
-            "positive",
+            "from 10 to 10000 millimetres",
         ),
         (
             "[sampler]\nperiod_ms = 0\n",
@@ -126,7 +126,12 @@ fn a_complete_profile_must_not_miss_a_section() {
     let out = bedside_with_env(&["config", "check", file.path().to_str().unwrap()], &[]);
     let all = text(&out);
     assert_eq!(out.status.code(), Some(2), "{all}");
-    assert!(all.contains("missing section [platform]"), "{all}");
+    // Every missing section, not only the first.
+    assert!(
+        all.contains("missing section(s) [backend], [controller]") && all.contains("[platform]"),
+        "{all}"
+    );
+    assert!(!all.contains("[sampler]"), "{all}");
 }
 
 #[test]

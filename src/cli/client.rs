@@ -2,6 +2,7 @@
 
 use bedside::BedsideSettings;
 use bedside::client::{Client, ClientError};
+use bedside_runtime::text::Escaped;
 use clap::{Args, Subcommand, ValueEnum};
 use serde_json::{Value, json};
 use std::path::PathBuf;
@@ -49,8 +50,9 @@ pub enum MissionCommand {
 pub enum NewMission {
     /// Fetch an item from a place to another (the bedside by default).
     Fetch {
-        #[arg(long)]
-        item: String,
+        /// At most 80 characters, no control or bidi characters (refused before sending).
+        #[arg(long, value_parser = parse_item)]
+        item: bedside_mission::ItemName,
         #[arg(long)]
         from: String,
         #[arg(long)]
@@ -133,6 +135,11 @@ pub fn run(target: &Target, call: Call) -> ExitCode {
     }
 }
 
+/// `--item`, checked by the same rules the runtime applies.
+fn parse_item(name: &str) -> Result<bedside_mission::ItemName, String> {
+    bedside_mission::ItemName::parse(name).map_err(|e| format!("the item name {e}"))
+}
+
 fn pretty(v: &Value) -> String {
     serde_json::to_string_pretty(v).unwrap_or_else(|_| v.to_string())
 }
@@ -208,26 +215,27 @@ fn ask(client: &Client, call: Call) -> Result<String, ClientError> {
 /// One mission on one line: id, state, priority, what.
 fn line(r: &Value) -> String {
     let m = &r["mission"];
-    let text = |v: &Value| v.as_str().unwrap_or("?").to_string();
+    // Names and reasons come from users (and older databases): printed escaped.
+    let text = |v: &Value| Escaped(v.as_str().unwrap_or("?")).to_string();
     let what = match m["kind"].as_str() {
         Some("fetch") => format!(
             "fetch {} from {} to {}",
             text(&m["item"]),
             text(&m["from"]),
-            m["to"].as_str().unwrap_or("bedside")
+            Escaped(m["to"].as_str().unwrap_or("bedside"))
         ),
         Some("go-to") => match m["place"].as_str() {
-            Some(place) => format!("go to {place}"),
+            Some(place) => format!("go to {}", Escaped(place)),
             None => format!("go to {}", m["pose"]),
         },
-        Some(kind) => kind.to_string(),
+        Some(kind) => Escaped(kind).to_string(),
         None => m.to_string(),
     };
     let state = &r["state"];
     let detail = ["description", "reason", "during"]
         .iter()
         .find_map(|k| state[k].as_str())
-        .map(|d| format!(" ({d})"))
+        .map(|d| format!(" ({})", Escaped(d)))
         .unwrap_or_default();
     format!(
         "{:<5} {:<11} {:<7} {what}{detail}",

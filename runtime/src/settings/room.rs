@@ -90,8 +90,8 @@ pub enum OutOfRoom {
     #[error("{value} is not a finite number")]
     NotFinite { field: &'static str, value: f64 },
     #[error(
-        "({x_mm} mm, {y_mm} mm) is not at least {margin_mm} mm inside the walls of the \
-         {width_mm} × {depth_mm} mm room"
+        "({x_mm} mm, {y_mm} mm) is not at least {margin_mm} mm inside the {width_mm} × \
+         {depth_mm} mm room"
     )]
     OutsideWalls {
         x_mm: f64,

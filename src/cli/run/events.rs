@@ -6,6 +6,7 @@ use bedside_mission::{MissionEvent, MissionId, MissionState};
 use bedside_runtime::actors::motion::MotionEvent;
 use bedside_runtime::actors::relocaliser::FixEvent;
 use bedside_runtime::mode::Mode;
+use bedside_runtime::text::Escaped;
 use std::collections::BTreeSet;
 use tokio::sync::broadcast::error::RecvError;
 
@@ -93,7 +94,7 @@ pub async fn event_loop(started: &mut Started, serve: bool) -> Outcome {
                     reports.push(MissionReport { record, true_pose, odometry_before_fix });
                 }
                 Ok(MissionEvent::Paused { reason }) => {
-                    say!("queue paused: {reason}");
+                    say!("queue paused: {}", Escaped(&reason));
                     if !serve {
                         break;
                     }
@@ -166,9 +167,11 @@ fn print_motion(event: &MotionEvent) {
 fn state_word(state: &MissionState) -> String {
     match state {
         MissionState::Done => "done".into(),
-        MissionState::Failed { reason } => format!("failed: {reason}"),
+        MissionState::Failed { reason } => format!("failed: {}", Escaped(reason)),
         MissionState::Cancelled => "cancelled".into(),
-        MissionState::Interrupted { during } => format!("interrupted during {during}"),
+        MissionState::Interrupted { during } => {
+            format!("interrupted during {}", Escaped(during))
+        }
         MissionState::Queued | MissionState::Active { .. } => "unfinished".into(),
     }
 }
