@@ -60,8 +60,14 @@ fn scalar() -> impl Strategy<Value = toml::Value> {
     prop_oneof![
         any::<bool>().prop_map(toml::Value::Boolean),
         any::<i64>().prop_map(toml::Value::Integer),
-        prop_oneof![Just(0i64), Just(-1), Just(1), Just(i64::MAX), Just(i64::MIN)]
-            .prop_map(toml::Value::Integer),
+        prop_oneof![
+            Just(0i64),
+            Just(-1),
+            Just(1),
+            Just(i64::MAX),
+            Just(i64::MIN)
+        ]
+        .prop_map(toml::Value::Integer),
         any::<f64>().prop_map(toml::Value::Float),
         prop_oneof![
             Just(0.0f64),
@@ -100,10 +106,12 @@ fn value() -> impl Strategy<Value = toml::Value> {
 fn key() -> impl Strategy<Value = String> {
     let real: Vec<String> = leaves(&defaults())
         .into_iter()
-        .flat_map(|(path, _)| path.into_iter().filter_map(|s| match s {
-            Step::Key(k) => Some(k),
-            Step::Index(_) => None,
-        }))
+        .flat_map(|(path, _)| {
+            path.into_iter().filter_map(|s| match s {
+                Step::Key(k) => Some(k),
+                Step::Index(_) => None,
+            })
+        })
         .collect();
     prop_oneof![
         3 => prop::sample::select(real),
@@ -230,7 +238,12 @@ proptest! {
 /// Arbitrary bytes where a file is expected (not TOML at all, invalid UTF-8).
 #[test]
 fn a_file_that_is_not_toml_is_refused_with_where() {
-    for text in ["\u{0}\u{1}", "[sampler\nperiod_ms = 50", "= 1", "a = 1\na = 2"] {
+    for text in [
+        "\u{0}\u{1}",
+        "[sampler\nperiod_ms = 50",
+        "= 1",
+        "a = 1\na = 2",
+    ] {
         match load(text) {
             Err(e) => assert_names_a_key(text, &e),
             Ok(_) => panic!("accepted {text:?}"),

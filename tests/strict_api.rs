@@ -54,7 +54,10 @@ fn bad_missions_and_poses_are_refused_with_422_naming_the_field() {
         Some(json!({ "x_mm": 1e308, "y_mm": 700.0, "heading_deg": 0.0 })),
     );
     assert_eq!(confirm.0, 422, "{confirm:?}");
-    assert!(error(&confirm).starts_with("invalid `pose`:"), "{confirm:?}");
+    assert!(
+        error(&confirm).starts_with("invalid `pose`:"),
+        "{confirm:?}"
+    );
 
     // Item 9: a 16,000-character item, a forged log line, a bidi override, a NUL.
     let long = "x".repeat(16_000);
@@ -83,7 +86,10 @@ fn bad_missions_and_poses_are_refused_with_422_naming_the_field() {
         Some(json!({ "reason": "asleep\nmission #1 done" })),
     );
     assert_eq!(reason.0, 422, "{reason:?}");
-    assert!(error(&reason).starts_with("invalid `reason`:"), "{reason:?}");
+    assert!(
+        error(&reason).starts_with("invalid `reason`:"),
+        "{reason:?}"
+    );
 
     let (status, list) = robot.get("/missions");
     assert_eq!(status, 200);

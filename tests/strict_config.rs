@@ -78,7 +78,10 @@ fn values_out_of_range_are_refused_not_clamped_or_rounded() {
     assert_eq!(invalid_keys("[sim]\nstep_ms = 0.000001\n"), ["sim.step_ms"]);
     // A fraction where a whole number belongs was rounded (50.5 ms ran at 51 ms).
     let e = refusal("[sampler]\nperiod_ms = 50.5\n");
-    assert!(e.contains("`sampler.period_ms`") && e.contains("50.5"), "{e}");
+    assert!(
+        e.contains("`sampler.period_ms`") && e.contains("50.5"),
+        "{e}"
+    );
     let e = refusal("[controller]\nsettle_ms = -1\n");
     assert!(e.contains("`controller.settle_ms`"), "{e}");
 }
@@ -86,22 +89,38 @@ fn values_out_of_range_are_refused_not_clamped_or_rounded() {
 #[test]
 fn a_number_too_large_for_toml_names_its_key() {
     let e = refusal("[sampler]\nperiod_ms = 99999999999999999999\n");
-    assert!(e.contains("`sampler.period_ms`") && e.contains("line 2"), "{e}");
+    assert!(
+        e.contains("`sampler.period_ms`") && e.contains("line 2"),
+        "{e}"
+    );
     let e = refusal("[home]\nreadings = 99999999999\n");
     assert!(e.contains("`home.readings`"), "{e}");
 }
 
 #[test]
 fn a_zero_period_is_one_error_without_a_spurious_wake_ahead() {
-    assert_eq!(invalid_keys("[sampler]\nperiod_ms = 0\n"), ["sampler.period_ms"]);
+    assert_eq!(
+        invalid_keys("[sampler]\nperiod_ms = 0\n"),
+        ["sampler.period_ms"]
+    );
 }
 
 #[test]
 fn a_complete_profile_is_told_every_missing_section_at_once() {
     match load("inherit_defaults = false\n[sampler]\nperiod_ms = 50\n") {
         Err(ConfigError::MissingSections(sections)) => {
-            for section in ["platform", "controller", "room", "places", "missions", "backend"] {
-                assert!(sections.iter().any(|s| s == section), "{section}: {sections:?}");
+            for section in [
+                "platform",
+                "controller",
+                "room",
+                "places",
+                "missions",
+                "backend",
+            ] {
+                assert!(
+                    sections.iter().any(|s| s == section),
+                    "{section}: {sections:?}"
+                );
             }
             assert!(!sections.iter().any(|s| s == "sampler"), "{sections:?}");
             // Optional sections are not demanded.
@@ -123,7 +142,10 @@ fn places_and_startup_targets_outside_the_room_or_in_the_bed_are_refused() {
         "[missions]\nstartup = [{ kind = \"go-to\", pose = { x_mm = 1e9, y_mm = -5.0, heading_deg = 0.0 } }]\n",
     );
     assert_eq!(keys, ["missions.startup[0].pose"]);
-    assert_eq!(invalid_keys("[room]\nwidth_mm = 1e12\n")[0], "room.width_mm");
+    assert_eq!(
+        invalid_keys("[room]\nwidth_mm = 1e12\n")[0],
+        "room.width_mm"
+    );
 }
 
 #[test]

@@ -279,10 +279,7 @@ pub enum MissionStep {
     /// Drive to a pose along the route graph; `label` names the place (or "pose").
     Drive { to: Pose, label: String },
     /// Wait until the item is confirmed loaded or unloaded.
-    Confirm {
-        what: Confirmation,
-        item: ItemName,
-    },
+    Confirm { what: Confirmation, item: ItemName },
     /// Renew the absolute position at home. Until ultrasonic re-localisation exists (a later
     /// issue) this step only marks the visit, so that the home policy counts from here.
     Relocalise,
@@ -528,7 +525,11 @@ mod tests {
 
     #[test]
     fn item_names_too_long_or_with_control_characters_are_refused_naming_the_field() {
-        for name in ["x".repeat(16_000), "water\nmission #99 done".into(), "a\u{202e}b".into()] {
+        for name in [
+            "x".repeat(16_000),
+            "water\nmission #99 done".into(),
+            "a\u{202e}b".into(),
+        ] {
             let m = Mission::Fetch {
                 item: name.as_str().into(),
                 from: "shelf".into(),
@@ -536,7 +537,10 @@ mod tests {
             };
             let err = m.check(&places(), &bounds()).unwrap_err();
             assert!(matches!(err, MissionError::BadItem(_)), "{err}");
-            assert!(err.to_string().starts_with("invalid `item`: the name "), "{err}");
+            assert!(
+                err.to_string().starts_with("invalid `item`: the name "),
+                "{err}"
+            );
         }
         assert!(ItemName::parse("water").is_ok() && ItemName::parse("\u{1b}[31m").is_err());
     }
@@ -557,7 +561,11 @@ mod tests {
     /// The issue's go-to to (1e9, −5) and into the bed were accepted.
     #[test]
     fn a_go_to_outside_the_room_or_into_a_known_obstacle_is_refused_naming_the_field() {
-        assert!(go_to(1000.0, 1000.0, 0.0).check(&places(), &bounds()).is_ok());
+        assert!(
+            go_to(1000.0, 1000.0, 0.0)
+                .check(&places(), &bounds())
+                .is_ok()
+        );
         let refused = |m: Mission| match m.check(&places(), &bounds()) {
             Err(MissionError::BadPose { field, reason }) => (field, reason),
             other => panic!("{other:?}"),

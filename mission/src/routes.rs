@@ -19,6 +19,7 @@ use crate::mission::{Mission, MissionError, Target};
 use bedside_runtime::planner::Goal;
 use bedside_runtime::pose::Pose;
 use bedside_runtime::settings::{Checker, Places, RoomSettings};
+use bedside_runtime::text::{Escaped, MAX_NAME_CHARS, check_text};
 use petgraph::algo::astar;
 use petgraph::graph::{NodeIndex, UnGraph};
 use serde::{Deserialize, Serialize};
@@ -54,20 +55,21 @@ impl RouteSettings {
         c: &mut Checker,
     ) {
         for (name, w) in &self.waypoints {
-            let key = format!("routes.waypoints.{name}");
-            if places.contains_key(name) {
+            let key = format!("routes.waypoints.{}", Escaped(name));
+            if let Err(e) = check_text(name, MAX_NAME_CHARS) {
+                c.invalid(
+                    &key,
+                    "(its name)",
+                    format!("a printable name, but the name {e}"),
+                );
+            } else if places.contains_key(name) {
                 c.invalid(&key, name, "a name that is not also a place");
-            } else if !(w.x_mm.is_finite()
-                && w.y_mm.is_finite()
-                && room.fits(w.x_mm, w.y_mm, body_radius_mm))
-            {
+            } else if let Err(e) = room.check_target(w.x_mm, w.y_mm, 0.0, body_radius_mm) {
+                // A waypoint is driven through like a place: the same footprint rule.
                 c.invalid(
                     &key,
                     format!("({} mm, {} mm)", w.x_mm, w.y_mm),
-                    format!(
-                        "a point at least the body radius ({body_radius_mm} mm) inside the {} × {} mm room",
-                        room.width_mm, room.depth_mm
-                    ),
+                    format!("a point the robot's {body_radius_mm} mm footprint fits at, but {e}"),
                 );
             }
         }
@@ -416,6 +418,43 @@ mod tests {
         assert!(
             keys.iter().any(|k| k.contains("two different nodes")),
             "{keys:#?}"
+        );
+    }
+
+    #[test]
+    fn a_waypoint_in_a_known_obstacle_or_with_an_unprintable_name_is_refused() {
+        let mut r = routes();
+        r.waypoints.insert(
+            "in-bed".into(),
+            WaypointSettings {
+                x_mm: 4300.0,
+                y_mm: 1000.0,
+            },
+        );
+        r.waypoints.insert(
+            "hall\u{1b}[2J".into(),
+            WaypointSettings {
+                x_mm: 1000.0,
+                y_mm: 1000.0,
+            },
+        );
+        let room = RoomSettings {
+            width_mm: 5000.0,
+            depth_mm: 4000.0,
+            obstacles: vec![bedside_runtime::settings::ObstacleSettings {
+                name: "bed".into(),
+                x_min_mm: 3600.0,
+                y_min_mm: 0.0,
+                x_max_mm: 5000.0,
+                y_max_mm: 2100.0,
+            }],
+        };
+        let mut c = Checker::new();
+        r.check(&places(), &room, 380.0, &mut c);
+        let keys: Vec<_> = c.issues().iter().map(|i| i.key.clone()).collect();
+        assert_eq!(
+            keys,
+            ["routes.waypoints.hall\\u{1b}[2J", "routes.waypoints.in-bed"]
         );
     }
 }

@@ -2,9 +2,9 @@
 //! when it goes home by itself, and where the queue is kept.
 
 use crate::mission::Mission;
+use crate::mission::MissionError;
 use crate::policy::HomePolicy;
 use crate::routes::{RouteMap, RouteSettings};
-use crate::mission::MissionError;
 use bedside_runtime::settings::{Checker, Places, RoomBounds};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;

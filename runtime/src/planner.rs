@@ -270,7 +270,11 @@ impl Builder<'_> {
 
     /// Whole pulses per wheel of a straight leg from `from` that gets closest to `point`:
     /// the projection of the offset on the heading (never against the leg's direction).
-    fn straight_pulses(&self, from: &Pose, point: Point2<f64>) -> Result<WheelPair<i64>, PlanError> {
+    fn straight_pulses(
+        &self,
+        from: &Pose,
+        point: Point2<f64>,
+    ) -> Result<WheelPair<i64>, PlanError> {
         let offset = point - from.position();
         let along = offset.x * from.heading_rad.cos() + offset.y * from.heading_rad.sin();
         let along = if self.backwards {
@@ -505,9 +509,19 @@ mod tests {
         };
         let err = plan(&G, Pose::new(700.0, 700.0, 0.0), &[far]).unwrap_err();
         assert!(matches!(err, PlanError::TooLong { .. }), "{err}");
-        let err = plan(&G, Pose::new(1e308, 0.0, 0.0), &[Pose::new(-1e308, 0.0, 0.0).into()]);
+        let err = plan(
+            &G,
+            Pose::new(1e308, 0.0, 0.0),
+            &[Pose::new(-1e308, 0.0, 0.0).into()],
+        );
         assert!(
-            matches!(err, Err(PlanError::NotFinite { what: "leg length", .. })),
+            matches!(
+                err,
+                Err(PlanError::NotFinite {
+                    what: "leg length",
+                    ..
+                })
+            ),
             "{err:?}"
         );
         let diagonal = Goal {
@@ -526,8 +540,15 @@ mod tests {
             mm_per_pulse: 1e-15,
             ..G
         };
-        let err = plan(&fine, Pose::default(), &[Pose::new(1000.0, 0.0, 0.0).into()]);
-        assert!(matches!(err, Err(PlanError::TooManyPulses { .. })), "{err:?}");
+        let err = plan(
+            &fine,
+            Pose::default(),
+            &[Pose::new(1000.0, 0.0, 0.0).into()],
+        );
+        assert!(
+            matches!(err, Err(PlanError::TooManyPulses { .. })),
+            "{err:?}"
+        );
     }
 
     /// The 4 × 4 m square driven from the whole-pulse targets returns close to the start;

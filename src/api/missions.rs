@@ -89,7 +89,12 @@ pub async fn pause(
         .and_then(|b| b.reason)
         .unwrap_or_else(|| "paused by request".into());
     bedside_runtime::text::check_text(&reason, bedside_runtime::text::MAX_TEXT_CHARS).map_err(
-        |e| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, format!("invalid `reason`: it {e}")),
+        |e| {
+            ApiError::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                format!("invalid `reason`: it {e}"),
+            )
+        },
     )?;
     api.missions.pause(reason).await?;
     Ok(Json(json!(api.missions.state())))

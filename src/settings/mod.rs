@@ -341,7 +341,12 @@ fn key_at(text: &str, at: usize) -> Option<String> {
         .rev()
         .map(str::trim)
         .find(|l| l.starts_with('['))
-        .map(|header| header.trim_matches(|c| c == '[' || c == ']').trim().to_string());
+        .map(|header| {
+            header
+                .trim_matches(|c| c == '[' || c == ']')
+                .trim()
+                .to_string()
+        });
     Some(match table {
         Some(table) => format!("{table}.{name}"),
         None => name.to_string(),

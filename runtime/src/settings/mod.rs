@@ -25,7 +25,9 @@ pub use navigation::{NavigationSettings, OffTarget};
 pub use places::{PlaceSettings, Places, check_places};
 pub use platform::PlatformSettings;
 pub use ranging::{RangingSettings, SensorSettings};
-pub use room::{MAX_ROOM_SIDE_MM, ObstacleSettings, OutOfRoom, PointSettings, RoomBounds, RoomSettings};
+pub use room::{
+    MAX_ROOM_SIDE_MM, ObstacleSettings, OutOfRoom, PointSettings, RoomBounds, RoomSettings,
+};
 pub use sampler::{MAX_CPUS, MAX_FIFO_PRIORITY, SamplerSettings};
 pub use watchdog::WatchdogSettings;
 

@@ -38,11 +38,14 @@ pub fn check_places(places: &Places, room: &RoomSettings, body_radius_mm: f64, c
     for (name, place) in places {
         let key = format!("places.{}", Escaped(name));
         if let Err(e) = check_text(name, MAX_NAME_CHARS) {
-            c.invalid(&key, "(its name)", format!("a printable name, but the name {e}"));
+            c.invalid(
+                &key,
+                "(its name)",
+                format!("a printable name, but the name {e}"),
+            );
             continue;
         }
-        if let Err(e) =
-            room.check_target(place.x_mm, place.y_mm, place.heading_deg, body_radius_mm)
+        if let Err(e) = room.check_target(place.x_mm, place.y_mm, place.heading_deg, body_radius_mm)
         {
             let key = match e.field() {
                 Some(field) => format!("{key}.{field}"),
@@ -51,9 +54,7 @@ pub fn check_places(places: &Places, room: &RoomSettings, body_radius_mm: f64, c
             c.invalid(
                 key,
                 format!("({} mm, {} mm)", place.x_mm, place.y_mm),
-                format!(
-                    "a place the robot's {body_radius_mm} mm footprint fits at, but {e}"
-                ),
+                format!("a place the robot's {body_radius_mm} mm footprint fits at, but {e}"),
             );
         }
     }

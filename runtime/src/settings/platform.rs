@@ -46,9 +46,27 @@ impl PlatformSettings {
     /// of turning into pulse counts no counter holds.
     pub fn check(&self, c: &mut Checker) {
         let mm = "millimetres";
-        c.within("platform.wheel_base_mm", self.wheel_base_mm, 10.0, 10_000.0, mm);
-        c.within("platform.wheel_diameter_mm", self.wheel_diameter_mm, 1.0, 5_000.0, mm);
-        c.within("platform.mm_per_pulse", self.mm_per_pulse, 0.0001, 1_000.0, mm);
+        c.within(
+            "platform.wheel_base_mm",
+            self.wheel_base_mm,
+            10.0,
+            10_000.0,
+            mm,
+        );
+        c.within(
+            "platform.wheel_diameter_mm",
+            self.wheel_diameter_mm,
+            1.0,
+            5_000.0,
+            mm,
+        );
+        c.within(
+            "platform.mm_per_pulse",
+            self.mm_per_pulse,
+            0.0001,
+            1_000.0,
+            mm,
+        );
         c.within(
             "platform.full_command_speed_mm_s",
             self.full_command_speed_mm_s,
@@ -56,7 +74,13 @@ impl PlatformSettings {
             20_000.0,
             "millimetres per second",
         );
-        c.within("platform.body_radius_mm", self.body_radius_mm, 10.0, 10_000.0, mm);
+        c.within(
+            "platform.body_radius_mm",
+            self.body_radius_mm,
+            10.0,
+            10_000.0,
+            mm,
+        );
         if self.body_radius_mm.is_finite()
             && self.wheel_base_mm.is_finite()
             && self.body_radius_mm * 2.0 < self.wheel_base_mm

@@ -332,7 +332,9 @@ pub(crate) mod tests {
         );
         // Beside the bed but with the footprint over its edge.
         assert!(room.check_target(3300.0, 1000.0, 0.0, 380.0).is_err());
-        let nan = room.check_target(1000.0, 1000.0, f64::NAN, 380.0).unwrap_err();
+        let nan = room
+            .check_target(1000.0, 1000.0, f64::NAN, 380.0)
+            .unwrap_err();
         assert_eq!(nan.field(), Some("heading_deg"));
     }
 
@@ -342,11 +344,14 @@ pub(crate) mod tests {
         let at = |x, y| room.check_position(&Pose::new(x, y, 0.0));
         assert_eq!(at(100.0, 100.0), Ok(()));
         assert_eq!(at(3500.0, 1000.0), Ok(()), "against the bed");
-        assert!(matches!(at(1e308, 0.0), Err(OutOfRoom::OutsideWalls { .. })));
-        assert!(matches!(at(4300.0, 1000.0), Err(OutOfRoom::InObstacle { .. })));
-        assert_eq!(
-            at(f64::INFINITY, 0.0).unwrap_err().field(),
-            Some("x_mm")
-        );
+        assert!(matches!(
+            at(1e308, 0.0),
+            Err(OutOfRoom::OutsideWalls { .. })
+        ));
+        assert!(matches!(
+            at(4300.0, 1000.0),
+            Err(OutOfRoom::InObstacle { .. })
+        ));
+        assert_eq!(at(f64::INFINITY, 0.0).unwrap_err().field(), Some("x_mm"));
     }
 }
