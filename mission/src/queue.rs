@@ -420,7 +420,8 @@ impl QueueActor {
     }
 
     fn pause(&mut self, cause: PauseCause, reason: String) {
-        tracing::warn!(%reason, "mission queue paused");
+        let shown = bedside_runtime::text::Escaped(&reason);
+        tracing::warn!(reason = %shown, "mission queue paused");
         // A restart's pause is only lifted by a pose confirmation, whatever else happens.
         if self.pause_cause != Some(PauseCause::PositionUnknown) {
             self.pause_cause = Some(cause);
