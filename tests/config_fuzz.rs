@@ -196,12 +196,49 @@ fn mutate(root: &mut toml::Value, path: &[Step], mutation: Mutation) {
     }
 }
 
-fn mutation() -> impl Strategy<Value = Mutation> {
-    prop_oneof![
-        4 => value().prop_map(Mutation::Replace),
-        1 => Just(Mutation::Remove),
-        1 => ("[a-z_]{1,10}", scalar()).prop_map(|(k, v)| Mutation::AddSibling(k, v)),
-    ]
+/// A value of the same type as `like`: mostly in a plausible range, so that validation (not
+/// only deserialisation) is what refuses it; sometimes at the edges of the type.
+fn same_type(like: &toml::Value) -> BoxedStrategy<toml::Value> {
+    match like {
+        toml::Value::Float(_) => prop_oneof![
+            3 => -1e5..1e5f64,
+            1 => any::<f64>(),
+            1 => prop_oneof![Just(0.0f64), Just(-0.0), Just(1e-9), Just(f64::NAN), Just(f64::INFINITY)],
+        ]
+        .prop_map(toml::Value::Float)
+        .boxed(),
+        toml::Value::Integer(_) => prop_oneof![
+            3 => -10..10_000i64,
+            1 => any::<i64>(),
+            1 => prop_oneof![Just(0i64), Just(i64::MAX), Just(i64::MIN), Just(u32::MAX as i64 + 1)],
+        ]
+        .prop_map(toml::Value::Integer)
+        .boxed(),
+        toml::Value::String(_) => prop_oneof![
+            ".{0,12}",
+            prop::sample::select(vec!["sim", "home", "bedside", "shelf", "tokio", "call", ""])
+                .prop_map(str::to_string),
+        ]
+        .prop_map(toml::Value::String)
+        .boxed(),
+        toml::Value::Boolean(_) => any::<bool>().prop_map(toml::Value::Boolean).boxed(),
+        _ => value().boxed(),
+    }
+}
+
+/// A key of the defaults (its path) and what is done to it.
+fn mutation() -> impl Strategy<Value = (Vec<Step>, Mutation)> {
+    let all = leaves(&defaults());
+    (0..all.len()).prop_flat_map(move |i| {
+        let (path, like) = all[i].clone();
+        let what = prop_oneof![
+            4 => same_type(&like).prop_map(Mutation::Replace),
+            2 => value().prop_map(Mutation::Replace),
+            1 => Just(Mutation::Remove),
+            1 => ("[a-z_]{1,10}", scalar()).prop_map(|(k, v)| Mutation::AddSibling(k, v)),
+        ];
+        (Just(path), what)
+    })
 }
 
 proptest! {
@@ -217,14 +254,10 @@ proptest! {
 
     #[test]
     fn any_value_for_any_key_of_the_defaults_loads_or_is_refused_naming_a_key(
-        which in any::<prop::sample::Index>(),
-        mutation in mutation(),
+        (path, mutation) in mutation(),
     ) {
-        let defaults = defaults();
-        let all = leaves(&defaults);
-        let (path, _) = &all[which.index(all.len())];
-        let mut root = toml::Value::Table(defaults.clone());
-        mutate(&mut root, path, mutation);
+        let mut root = toml::Value::Table(defaults());
+        mutate(&mut root, &path, mutation);
         if let toml::Value::Table(mut table) = root {
             // The whole file, complete: the mutation is all that differs from the defaults.
             table.insert("inherit_defaults".into(), toml::Value::Boolean(false));
