@@ -98,3 +98,30 @@ fn bad_missions_and_poses_are_refused_with_422_naming_the_field() {
     assert!(!output.contains("segment"), "nothing moved: {output}");
     assert!(!output.contains("#99"), "no forged line: {output}");
 }
+
+/// The CLI checks `--item` by the same rules before it sends anything (no runtime is needed to
+/// be told).
+#[test]
+fn the_cli_refuses_an_unprintable_or_overlong_item_before_sending() {
+    let long = "x".repeat(81);
+    for item in ["water\nmission #99 done", "a\u{202e}b", long.as_str()] {
+        let out = common::cli::bedside(&[
+            "mission",
+            "add",
+            "fetch",
+            "--item",
+            item,
+            "--from",
+            "shelf",
+            "--api",
+            "127.0.0.1:9",
+        ]);
+        let all = common::cli::text(&out);
+        assert!(!out.status.success(), "{all}");
+        assert!(all.contains("the item name"), "{all}");
+        assert!(
+            !all.contains("cannot reach the runtime"),
+            "nothing was sent: {all}"
+        );
+    }
+}
