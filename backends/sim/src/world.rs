@@ -120,18 +120,33 @@ impl SimWorld {
         start: Pose,
     ) -> Self {
         let nominal_radius_mm = platform.wheel_diameter_mm / 2.0;
-        let step_ms = usable(settings.step_ms, 0.01, 20.0);
+        let step_ms = usable(
+            settings.step_ms,
+            crate::settings::MIN_STEP_MS,
+            crate::settings::MAX_STEP_MS,
+        );
         let true_radius = |d: Option<f64>| d.unwrap_or(platform.wheel_diameter_mm) / 2.0;
         let obstacles = Obstacles {
             room: room.clone(),
-            boxes: settings.boxes.clone(),
+            // The furniture the runtime knows is in the world too, with the boxes only the
+            // simulator knows.
+            boxes: room
+                .obstacles
+                .iter()
+                .chain(&settings.boxes)
+                .cloned()
+                .collect(),
         };
         let bumpers = obstacles.bumpers(&start, platform.body_radius_mm);
         let clearance_mm = obstacles.clearance(start.position());
         let step = Duration::from_secs_f64(step_ms / 1000.0);
         let motor = Motor {
             full_speed_rad_s: platform.full_command_speed_mm_s / nominal_radius_mm,
-            time_constant_s: usable(settings.motor_time_constant_ms / 1000.0, 1e-6, 1e6),
+            time_constant_s: usable(
+                settings.motor_time_constant_ms,
+                crate::settings::MIN_MOTOR_TIME_CONSTANT_MS,
+                crate::settings::MAX_MOTOR_TIME_CONSTANT_MS,
+            ) / 1000.0,
         };
         let seed = settings.seed;
         let motors = settings
