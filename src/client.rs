@@ -54,8 +54,21 @@ impl Client {
     }
 
     pub fn post(&self, path: &str, body: Option<&Value>) -> Result<Value, ClientError> {
+        self.post_with_headers(path, body, &[])
+    }
+
+    /// As [`Client::post`], with extra headers (`Idempotency-Key` for a mission submission).
+    pub fn post_with_headers(
+        &self,
+        path: &str,
+        body: Option<&Value>,
+        headers: &[(&str, &str)],
+    ) -> Result<Value, ClientError> {
         let url = format!("{}{path}", self.base);
         let mut request = self.agent.post(&url);
+        for (name, value) in headers {
+            request = request.header(*name, *value);
+        }
         if let Some(t) = &self.token {
             request = request.header("Authorization", format!("Bearer {t}"));
         }

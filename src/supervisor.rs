@@ -16,8 +16,9 @@
 
 use crate::backends::{Devices, start_pose};
 use crate::settings::BedsideSettings;
+use bedside_mission::safety::restored_fault;
 use bedside_mission::{
-    MissionError, MissionHandle, MissionStore, QueueConfig, QueueParts, StoreError,
+    MissionError, MissionHandle, MissionStore, QueueConfig, QueueParts, StoreError, Stored,
     spawn_mission_queue,
 };
 use bedside_runtime::actors::condition_channel;
@@ -103,14 +104,17 @@ impl Robot {
         // The store is opened first: a database that cannot be read stops the start before any
         // device is driven.
         let store = match &config.missions.database {
-            Some(path) => MissionStore::open(path),
+            Some(path) => MissionStore::open(path, config.missions.init_database),
             None => {
                 tracing::info!("no missions.database: missions are kept in memory only");
                 MissionStore::in_memory()
             }
         }
         .map_err(StartError::MissionStore)?;
-        let robot = Self::spawn(config, devices, store).await?;
+        // Read before any actor starts: a fault latched before the restart is latched in the
+        // watchdog from its first moment.
+        let stored = store.load().map_err(StartError::MissionStore)?;
+        let robot = Self::spawn(config, devices, store, stored).await?;
         let bound = config.sampler.period() * config.watchdog.stale_after_periods;
         let mut estimate = robot.odometer.subscribe();
         let first = tokio::time::timeout(bound, estimate.wait_for(|e| e.sample_seq > 0)).await;
@@ -131,6 +135,7 @@ impl Robot {
         config: &BedsideSettings,
         devices: Devices,
         store: MissionStore,
+        stored: Stored,
     ) -> Result<Robot, StartError> {
         let period = config.sampler.period();
         // When a drive has arrived: sizes the controller's terminal band, and the navigator's and
@@ -143,6 +148,7 @@ impl Robot {
         let (sample_tx, sample_rx) = sample_channel();
         let watchdog_config = WatchdogConfig {
             stale_after: period * config.watchdog.stale_after_periods,
+            restored: restored_fault(&stored.held),
         };
         // The conditions the sampler and the motion actor observe, which the watchdog consults
         // before a reset: made first, like the samples, so the watchdog can hold them.
@@ -226,8 +232,11 @@ impl Robot {
             odometer: odometer.clone(),
             tolerance,
         };
-        let (relocaliser, task) =
-            spawn_relocaliser(relocaliser_config(config), devices.range_finders, navigator);
+        let (relocaliser, task) = spawn_relocaliser(
+            relocaliser_config(config),
+            devices.range_finders,
+            navigator.clone(),
+        );
         track(&mut actors, "relocaliser", task);
         let joystick = devices.joystick.map(|device| {
             let mapper =
@@ -245,29 +254,35 @@ impl Robot {
             mode: modes.subscribe(),
             // Without range finders a home mission only drives home.
             relocaliser: (!config.ranging.sensors.is_empty()).then(|| relocaliser.clone()),
+            fixes: relocaliser.subscribe(),
+            safety: watchdog.subscribe(),
         };
         let queue = QueueConfig {
-            geometry: config.platform.geometry(),
-            tolerance,
             places: config.places.clone(),
             routes: config.routes.clone(),
             confirm_by: config.missions.confirm,
             load_dwell: config.missions.load_dwell(),
             home_policy: config.missions.home_policy(),
         };
-        let (missions, task) =
-            match spawn_mission_queue(queue, store, motion.clone(), odometer.clone(), links) {
-                Ok(spawned) => spawned,
-                Err(e) => {
-                    // Nothing has moved yet; stop what was started, motors first.
-                    let _ = tokio::time::timeout(stop_confirm_timeout(period), motion.halt()).await;
-                    actors.end_all().await;
-                    if let Some(thread) = control_thread {
-                        join_control_thread(thread).await;
-                    }
-                    return Err(StartError::Missions(e));
+        let (missions, task) = match spawn_mission_queue(
+            queue,
+            store,
+            stored,
+            std::sync::Arc::new(navigator),
+            odometer.clone(),
+            links,
+        ) {
+            Ok(spawned) => spawned,
+            Err(e) => {
+                // Nothing has moved yet; stop what was started, motors first.
+                let _ = tokio::time::timeout(stop_confirm_timeout(period), motion.halt()).await;
+                actors.end_all().await;
+                if let Some(thread) = control_thread {
+                    join_control_thread(thread).await;
                 }
-            };
+                return Err(StartError::Missions(e));
+            }
+        };
         track(&mut actors, "missions", task);
         Ok(Robot {
             sampler,

@@ -25,6 +25,10 @@ pub struct MissionRecord {
     pub created_ms: u64,
     #[serde(default)]
     pub started_ms: Option<u64>,
+    /// When it finished. For a mission a crash interrupted: the last time the runtime was known
+    /// alive (its last write to the store, or its heartbeat while the mission ran), so at most a
+    /// heartbeat before the real end and never the restart's time; `None` when the store did
+    /// not know (a database from before the heartbeat).
     #[serde(default)]
     pub finished_ms: Option<u64>,
     /// The pose the last drive step aimed at, and the odometry pose when the mission ended.
@@ -36,6 +40,10 @@ pub struct MissionRecord {
     /// on (with "fail", the first one fails it and is its reason).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub off_target: Vec<OffTargetDrive>,
+    /// The `Idempotency-Key` it was submitted with: a retry with the same key gets this record
+    /// back instead of a second mission, also after a restart.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub idempotency_key: Option<String>,
 }
 
 /// A drive that ended off target: where to, and by how much.
@@ -69,6 +77,7 @@ impl MissionRecord {
             commanded: None,
             odometry: None,
             off_target: Vec::new(),
+            idempotency_key: None,
         }
     }
 
@@ -98,15 +107,21 @@ pub struct MissionBook {
 }
 
 impl MissionBook {
-    /// A book of restored records; any that was active is marked interrupted. Returns the book
-    /// and the records it changed (to be written back).
-    pub fn restore(mut records: Vec<MissionRecord>) -> (Self, Vec<MissionRecord>) {
+    /// A book of restored records; any that was active is marked interrupted, finished at
+    /// `last_alive_ms` (the last time the runtime was known alive; `None`: unknown, and so left
+    /// unset rather than invented). Returns the book and the records it changed (to be written
+    /// back).
+    pub fn restore(
+        mut records: Vec<MissionRecord>,
+        last_alive_ms: Option<u64>,
+    ) -> (Self, Vec<MissionRecord>) {
         records.sort_by_key(|r| r.id);
         let mut changed = Vec::new();
         for r in &mut records {
             if let MissionState::Active { description, .. } = &r.state {
                 let during = description.clone();
-                r.set_state(MissionState::Interrupted { during });
+                r.state = MissionState::Interrupted { during };
+                r.finished_ms = last_alive_ms.map(|alive| alive.max(r.started_ms.unwrap_or(0)));
                 changed.push(r.clone());
             }
         }
@@ -193,11 +208,16 @@ mod tests {
             step: 1,
             description: "drive to shelf".into(),
         });
-        let (book, changed) = MissionBook::restore(vec![
-            record(3, Priority::Normal),
-            active,
-            record(1, Priority::Normal),
-        ]);
+        let started = active.started_ms.unwrap();
+        let alive = started + 42_000;
+        let (book, changed) = MissionBook::restore(
+            vec![
+                record(3, Priority::Normal),
+                active,
+                record(1, Priority::Normal),
+            ],
+            Some(alive),
+        );
         assert_eq!(changed.len(), 1);
         let ids: Vec<_> = book.records().iter().map(|r| r.id.0).collect();
         assert_eq!(ids, vec![1, 2, 3]);
@@ -208,8 +228,25 @@ mod tests {
                 during: "drive to shelf".into()
             }
         );
-        assert!(restored.started_ms.is_some() && restored.finished_ms.is_some());
+        assert_eq!(
+            restored.finished_ms,
+            Some(alive),
+            "the last time known alive, not the restart's time"
+        );
         assert_eq!(book.next_queued(), Some(MissionId(1)));
+    }
+
+    #[test]
+    fn an_interruption_of_unknown_time_has_no_finish_time() {
+        let mut active = record(1, Priority::Normal);
+        active.set_state(MissionState::Active {
+            step: 0,
+            description: "drive to fridge".into(),
+        });
+        let (book, _) = MissionBook::restore(vec![active], None);
+        let r = book.get(MissionId(1)).unwrap();
+        assert!(matches!(r.state, MissionState::Interrupted { .. }));
+        assert_eq!(r.finished_ms, None);
     }
 
     #[test]

@@ -2,7 +2,7 @@
 //! each answered on its own oneshot, and the queue's state and events to watch.
 
 use crate::book::MissionRecord;
-use crate::events::{MissionEvent, QueueState};
+use crate::events::{MissionEvent, Pause, Position, QueueState};
 use crate::mission::{Confirmation, Mission, MissionError, MissionId, Priority};
 use crate::queue::Restored;
 use bedside_runtime::pose::Pose;
@@ -11,8 +11,27 @@ use tokio::sync::{broadcast, mpsc, oneshot, watch};
 
 pub(crate) type Reply<T> = oneshot::Sender<Result<T, MissionError>>;
 
+/// A mission to queue, with the key that makes a retried submission idempotent.
+pub(crate) struct NewMission {
+    pub mission: Mission,
+    pub priority: Priority,
+    pub idempotency_key: Option<String>,
+}
+
+/// What became of a submission.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Submitted {
+    /// Queued now.
+    New(MissionRecord),
+    /// The key was seen with this same mission before: the first submission's record, and no
+    /// second mission.
+    Replayed(MissionRecord),
+    /// The key was used for a different mission (this record): nothing was queued.
+    KeyReused(MissionRecord),
+}
+
 pub(crate) enum Request {
-    Submit(Mission, Priority, Reply<MissionRecord>),
+    Submit(NewMission, Reply<Submitted>),
     List(oneshot::Sender<Vec<MissionRecord>>),
     Get(MissionId, Reply<MissionRecord>),
     Cancel(MissionId, Reply<MissionRecord>),
@@ -29,6 +48,9 @@ pub struct MissionHandle {
     pub(crate) events: broadcast::Sender<MissionEvent>,
     pub(crate) state: watch::Receiver<QueueState>,
     pub(crate) idle: watch::Receiver<bool>,
+    pub(crate) pauses: watch::Receiver<Vec<Pause>>,
+    pub(crate) position: watch::Receiver<Position>,
+    pub(crate) stored_fault: watch::Receiver<Option<String>>,
     pub(crate) restored: Arc<Restored>,
 }
 
@@ -47,7 +69,29 @@ impl MissionHandle {
         mission: Mission,
         priority: Priority,
     ) -> Result<MissionRecord, MissionError> {
-        self.ask(|tx| Request::Submit(mission, priority, tx)).await
+        match self.submit_idempotent(mission, priority, None).await? {
+            Submitted::New(record) | Submitted::Replayed(record) | Submitted::KeyReused(record) => {
+                Ok(record)
+            }
+        }
+    }
+
+    /// As [`MissionHandle::submit_with`], with an idempotency key: a submission with a key
+    /// already stored returns that mission instead of queuing a second one (or, if the key came
+    /// with a different mission, says so). Keys live with their missions' records, so they
+    /// survive a restart and are forgotten with the cleared history.
+    pub async fn submit_idempotent(
+        &self,
+        mission: Mission,
+        priority: Priority,
+        idempotency_key: Option<String>,
+    ) -> Result<Submitted, MissionError> {
+        let new = NewMission {
+            mission,
+            priority,
+            idempotency_key,
+        };
+        self.ask(|tx| Request::Submit(new, tx)).await
     }
 
     /// All missions, queued, active and finished, in submission order.
@@ -76,18 +120,22 @@ impl MissionHandle {
         self.ask(|tx| Request::Confirm(id, what, tx)).await
     }
 
+    /// Pauses the queue with `reason` (an operator's pause: on disk when this returns, so it
+    /// holds across a restart until resumed).
     pub async fn pause(&self, reason: impl Into<String>) -> Result<(), MissionError> {
         let reason = reason.into();
         self.ask(|tx| Request::Pause(reason, tx)).await
     }
 
-    /// Resumes the queue; refused while the position is unknown after a restart.
+    /// Resumes the queue (lifting an operator's or a failure's pause, here and in the store);
+    /// refused while the position is unknown after a restart or the mode holds the missions.
     pub async fn resume(&self) -> Result<(), MissionError> {
         self.ask(Request::Resume).await
     }
 
     /// Confirms where the robot is (`None`: where odometry says) as an absolute fix, and lifts
-    /// the pause a restart left. Refused while a mission is active.
+    /// the pause a restart left — only that one: a stored operator's or failure's pause stays
+    /// until resumed. Refused while a mission is active.
     pub async fn confirm_pose(&self, pose: Option<Pose>) -> Result<Pose, MissionError> {
         self.ask(|tx| Request::ConfirmPose(pose, tx)).await
     }
@@ -103,6 +151,22 @@ impl MissionHandle {
 
     pub fn subscribe_state(&self) -> watch::Receiver<QueueState> {
         self.state.clone()
+    }
+
+    /// Every reason the queue is paused now, most pressing first (empty: running).
+    pub fn pauses(&self) -> Vec<Pause> {
+        self.pauses.borrow().clone()
+    }
+
+    /// Whether the pose is known, since when and by what.
+    pub fn position(&self) -> Position {
+        self.position.borrow().clone()
+    }
+
+    /// The latched fault as the store keeps it (`None`: none stored). An API that latches or
+    /// resets a fault waits for this to follow, so its answer means the change is on disk.
+    pub fn subscribe_stored_fault(&self) -> watch::Receiver<Option<String>> {
+        self.stored_fault.clone()
     }
 
     /// What the store held at start.

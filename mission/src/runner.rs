@@ -5,12 +5,14 @@
 //! (a cancel): dropping abandons the motion actor's plan, which stops the robot.
 
 use crate::book::OffTargetDrive;
+use crate::drive::Drive;
 use crate::events::MissionEvent;
 use crate::mission::{Confirmation, MissionId, MissionState, MissionStep};
 use crate::routes::RouteMap;
 use crate::settings::ConfirmBy;
 use bedside_runtime::actors::motion::{MotionError, MotionEvent};
-use bedside_runtime::actors::navigator::{DriveOutcome, Navigator};
+use bedside_runtime::actors::navigator::DriveOutcome;
+use bedside_runtime::actors::odometer::OdometerHandle;
 use bedside_runtime::actors::relocaliser::{FixError, Prior, RelocaliserHandle};
 use bedside_runtime::arrival::OffTarget;
 use bedside_runtime::planner::Goal;
@@ -46,7 +48,9 @@ pub(crate) struct RunOutcome {
 pub(crate) struct StepRunner {
     pub id: MissionId,
     /// Drives each goal from the odometry pose reached, with correction moves at the end.
-    pub navigator: Navigator,
+    pub drive: Arc<dyn Drive>,
+    /// Where each drive starts from.
+    pub odometer: OdometerHandle,
     pub routes: Arc<RouteMap>,
     pub confirm_by: ConfirmBy,
     pub load_dwell: Duration,
@@ -77,7 +81,7 @@ impl StepRunner {
             });
             match step {
                 MissionStep::Drive { to, label } => {
-                    let start = self.navigator.odometer.pose();
+                    let start = self.odometer.pose();
                     let route = self
                         .routes
                         .route(start, to, &label)
@@ -106,7 +110,7 @@ impl StepRunner {
                             id: self.id,
                             drive: miss.clone(),
                         });
-                        match self.navigator.tolerance.off_target {
+                        match self.drive.off_target() {
                             OffTarget::Fail => return Err(RunFailure::Failed(miss.to_string())),
                             OffTarget::Warn => off_target.push(miss),
                         }
@@ -160,8 +164,8 @@ impl StepRunner {
     /// Drives to the goals, forwarding the segment events. The motion actor sends a plan's last
     /// event before its reply, so draining after the reply misses none.
     async fn drive(&self, goals: &[Goal]) -> Result<DriveOutcome, MotionError> {
-        let mut segments = self.navigator.motion.subscribe_events();
-        let execute = self.navigator.drive(goals);
+        let mut segments = self.drive.segment_events();
+        let execute = self.drive.drive(goals);
         tokio::pin!(execute);
         let result = loop {
             tokio::select! {

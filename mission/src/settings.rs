@@ -42,6 +42,11 @@ pub struct MissionSettings {
     /// survive a restart.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub database: Option<PathBuf>,
+    /// Take a 0-byte file at `database` as a new, empty database. Off by default: an empty file
+    /// is what a crashed copy or `touch` leaves, and taking it as fresh would queue the startup
+    /// missions and move the robot. `bedside run --init-database` sets it for one run.
+    #[serde(default)]
+    pub init_database: bool,
 }
 
 impl MissionSettings {

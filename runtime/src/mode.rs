@@ -23,8 +23,14 @@ pub enum Mode {
     /// The joystick has control; missions are held. `lost` says whether the pose was trusted when
     /// control was taken (if not, only a re-localisation gives control back to the missions).
     Manual { lost: bool },
-    /// A fault is latched: the motors are stopped until it is reset.
-    StoppedOnFault { fault: String },
+    /// A fault is latched: the motors are stopped until it is reset. `lost` says why the pose is
+    /// not trusted either, if it is not (the fault hides no other condition: after the reset
+    /// the robot is still lost).
+    StoppedOnFault {
+        fault: String,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        lost: Option<String>,
+    },
 }
 
 impl Mode {
@@ -125,6 +131,7 @@ impl ModeMachine {
         if let Some(fault) = &self.fault {
             return Mode::StoppedOnFault {
                 fault: fault.clone(),
+                lost: self.lost_reason(),
             };
         }
         if self.relocalising {
@@ -141,6 +148,17 @@ impl ModeMachine {
 
     pub fn deadman_held(&self) -> bool {
         self.deadman
+    }
+
+    /// Why the pose is not trusted, if it is not.
+    fn lost_reason(&self) -> Option<String> {
+        match &self.authority {
+            Authority::Lost { reason } => Some(reason.clone()),
+            Authority::Manual { lost: true } => {
+                Some("taken over by the joystick while lost".to_string())
+            }
+            _ => None,
+        }
     }
 
     fn is_lost(&self) -> bool {
@@ -313,7 +331,8 @@ mod tests {
         assert_eq!(
             m.mode(),
             Mode::StoppedOnFault {
-                fault: "bumper closed".into()
+                fault: "bumper closed".into(),
+                lost: None,
             }
         );
         let stick = ModeEvent::Stick {
@@ -324,6 +343,28 @@ mod tests {
         m.on(ModeEvent::Safety(None)).unwrap();
         assert_eq!(m.mode(), Mode::Manual { lost: false });
         assert_eq!(m.on(stick).map(|a| a.len()), Ok(1));
+    }
+
+    /// Issue 14 item 13: a fault latched while the robot is lost does not hide that it is lost.
+    #[test]
+    fn a_fault_over_a_lost_robot_still_says_it_is_lost() {
+        let mut m = lost();
+        m.on(ModeEvent::Safety(Some("bumper closed".into())))
+            .unwrap();
+        assert_eq!(
+            m.mode(),
+            Mode::StoppedOnFault {
+                fault: "bumper closed".into(),
+                lost: Some("box".into()),
+            }
+        );
+        m.on(ModeEvent::Safety(None)).unwrap();
+        assert_eq!(
+            m.mode(),
+            Mode::Lost {
+                reason: "box".into()
+            }
+        );
     }
 
     #[test]

@@ -5,12 +5,14 @@ use super::ApiState;
 use super::error::{ApiError, Body, OptionalBody};
 use axum::Json;
 use axum::extract::{Path, State};
-use axum::http::StatusCode;
+use axum::http::{HeaderMap, StatusCode};
 use axum::response::IntoResponse;
-use bedside_mission::{Confirmation, Mission, MissionId, MissionRecord, Priority};
+use bedside_mission::{Confirmation, Mission, MissionId, MissionRecord, Priority, Submitted};
+use bedside_runtime::actors::mode_switch::AtHomeError;
 use bedside_runtime::settings::PlaceSettings;
 use serde::Deserialize;
 use serde_json::{Value, json};
+use std::time::Duration;
 
 /// `POST /missions` body.
 #[derive(Debug, Deserialize)]
@@ -45,12 +47,79 @@ fn mission_id(raw: &str) -> Result<MissionId, ApiError> {
         })
 }
 
+/// The header that makes a retried `POST /missions` return the first mission (the IETF draft
+/// "The Idempotency-Key HTTP Header Field").
+pub const IDEMPOTENCY_KEY: &str = "idempotency-key";
+
+/// The longest key taken: room for a UUID with a prefix, not for a body.
+pub const IDEMPOTENCY_KEY_MAX: usize = 255;
+
+/// The request's idempotency key, if it sent one: printable ASCII, 1 to
+/// [`IDEMPOTENCY_KEY_MAX`] characters. The draft makes the value a structured-field string
+/// (`"…"`); a bare token is taken too, and both name the same key.
+pub fn idempotency_key(headers: &HeaderMap) -> Result<Option<String>, ApiError> {
+    let mut values = headers.get_all(IDEMPOTENCY_KEY).iter();
+    let Some(value) = values.next() else {
+        return Ok(None);
+    };
+    let refuse = |why: &str| {
+        ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            format!("header Idempotency-Key: {why}"),
+        )
+    };
+    if values.next().is_some() {
+        return Err(refuse("sent more than once"));
+    }
+    let raw = value
+        .to_str()
+        .map_err(|_| refuse("must be printable ASCII"))?;
+    let key = raw
+        .strip_prefix('"')
+        .and_then(|k| k.strip_suffix('"'))
+        .unwrap_or(raw);
+    if key.is_empty() {
+        return Err(refuse("must not be empty"));
+    }
+    if key.len() > IDEMPOTENCY_KEY_MAX {
+        return Err(refuse(&format!(
+            "{} characters, at most {IDEMPOTENCY_KEY_MAX}",
+            key.len()
+        )));
+    }
+    if !key.bytes().all(|b| (0x20..=0x7e).contains(&b)) || key.contains('"') {
+        return Err(refuse(
+            "must be printable ASCII (no control characters, no quotes inside)",
+        ));
+    }
+    Ok(Some(key.to_string()))
+}
+
+/// `POST /missions`: 201 with the new record; with an `Idempotency-Key` seen before for the
+/// same mission and priority, 200 with the first record (no second mission); with a key seen
+/// for a different one, 422 (the draft's answer to a key reused with another payload).
 pub async fn create(
     State(api): State<ApiState>,
+    headers: HeaderMap,
     Body(new): Body<NewMission>,
 ) -> Result<impl IntoResponse, ApiError> {
-    let record = api.missions.submit_with(new.mission, new.priority).await?;
-    Ok((StatusCode::CREATED, Json(record)))
+    let key = idempotency_key(&headers)?;
+    match api
+        .missions
+        .submit_idempotent(new.mission, new.priority, key.clone())
+        .await?
+    {
+        Submitted::New(record) => Ok((StatusCode::CREATED, Json(record))),
+        Submitted::Replayed(record) => Ok((StatusCode::OK, Json(record))),
+        Submitted::KeyReused(first) => Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            format!(
+                "header Idempotency-Key: `{}` was already used for mission {} with a different mission or priority",
+                key.unwrap_or_default(),
+                first.id
+            ),
+        )),
+    }
 }
 
 pub async fn list(State(api): State<ApiState>) -> Result<Json<Vec<MissionRecord>>, ApiError> {
@@ -128,31 +197,70 @@ pub async fn estop(
     api.watchdog.emergency_stop(reason);
     // The latch goes through the watchdog's inbox; the stop is in effect once it shows.
     let mut safety = api.watchdog.subscribe();
-    let latched = tokio::time::timeout(
-        std::time::Duration::from_secs(1),
-        safety.wait_for(|s| s.fault().is_some()),
+    let latched = tokio::time::timeout(STORE_WAIT, safety.wait_for(|s| s.fault().is_some()))
+        .await
+        .map(|s| s.map(|s| s.fault().cloned()));
+    let fault = match latched {
+        Ok(Ok(fault)) => fault,
+        _ => {
+            return Err(ApiError::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                "the watchdog did not confirm the emergency stop",
+            ));
+        }
+    };
+    // Answered once the latch is on disk too: it holds across a crash from here on.
+    stored_fault_is(
+        &api,
+        true,
+        "the emergency stop is latched but could not be stored",
     )
-    .await;
-    match latched {
-        Ok(Ok(s)) => Ok(Json(json!({ "fault": s.fault() }))),
-        _ => Err(ApiError::new(
-            StatusCode::SERVICE_UNAVAILABLE,
-            "the watchdog did not confirm the emergency stop",
-        )),
+    .await?;
+    Ok(Json(json!({ "fault": fault })))
+}
+
+/// How long a safety request waits for the watchdog and the store to confirm it (a store write
+/// is an fsync: milliseconds, or a second on a slow card).
+const STORE_WAIT: Duration = Duration::from_secs(2);
+
+/// Waits (bounded) until the store holds a latched fault (`latched`) or none.
+async fn stored_fault_is(api: &ApiState, latched: bool, failed: &str) -> Result<(), ApiError> {
+    let mut stored = api.missions.subscribe_stored_fault();
+    let done = tokio::time::timeout(STORE_WAIT, stored.wait_for(|f| f.is_some() == latched)).await;
+    match done {
+        Ok(Ok(_)) => Ok(()),
+        _ => Err(ApiError::new(StatusCode::SERVICE_UNAVAILABLE, failed)),
     }
 }
 
-/// "At home now": the robot re-localises against the home corner; the outcome shows in the
-/// status's `control` (autonomous on success, lost on failure).
-pub async fn at_home(State(api): State<ApiState>) -> Result<(StatusCode, Json<Value>), ApiError> {
-    api.modes
-        .at_home()
-        .await
-        .map_err(|e| ApiError::new(StatusCode::CONFLICT, e.to_string()))?;
-    Ok((
-        StatusCode::ACCEPTED,
-        Json(json!({ "control": api.modes.mode() })),
-    ))
+/// How long `POST /home/arrived` waits for the fix: a fix on the defaults takes about a second
+/// (settling, five readings per sensor); this leaves room for a slow one with turns, and stays
+/// under the CLI client's 10 s transport timeout, so `bedside at-home` hears the answer.
+pub const AT_HOME_WAIT: Duration = Duration::from_secs(8);
+
+/// "At home now": the robot re-localises against the home corner, and the answer waits for the
+/// outcome — 200 with the fix, 422 with why it failed (the robot is lost), 504 if it has not
+/// finished within [`AT_HOME_WAIT`] (it goes on; the status shows its outcome), 409 if refused.
+pub async fn at_home(State(api): State<ApiState>) -> Result<Json<Value>, ApiError> {
+    match api.modes.at_home_and_wait(AT_HOME_WAIT).await {
+        Ok(fix) => Ok(Json(json!({
+            "fixed": {
+                "before": super::status::PoseView::from(fix.before),
+                "after": super::status::PoseView::from(fix.after),
+                "observations": fix.observations,
+                "max_residual_mm": fix.max_residual_mm,
+            },
+            "control": api.modes.mode(),
+        }))),
+        Err(e @ AtHomeError::Refused(_)) => Err(ApiError::new(StatusCode::CONFLICT, e.to_string())),
+        Err(e @ AtHomeError::Failed(_)) => Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            e.to_string(),
+        )),
+        Err(e @ AtHomeError::TimedOut(_)) => {
+            Err(ApiError::new(StatusCode::GATEWAY_TIMEOUT, e.to_string()))
+        }
+    }
 }
 
 /// Gives manual control back to the missions (refused while the pose is not trusted).
@@ -169,5 +277,12 @@ pub async fn reset_fault(State(api): State<ApiState>) -> Result<Json<Value>, Api
         .reset()
         .await
         .map_err(|e| ApiError::new(StatusCode::CONFLICT, e.to_string()))?;
+    // Answered once the store no longer holds it either: a crash now does not bring it back.
+    stored_fault_is(
+        &api,
+        false,
+        "the fault is reset but the store still holds it",
+    )
+    .await?;
     Ok(Json(json!({ "fault": null })))
 }

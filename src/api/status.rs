@@ -5,7 +5,10 @@ use super::error::ApiError;
 use axum::Json;
 use axum::extract::State;
 use axum::response::sse::{Event, KeepAlive, Sse};
-use bedside_mission::{MissionEvent, MissionRecord, MissionState, QueueState};
+use bedside_mission::{
+    MissionEvent, MissionRecord, MissionState, POSITION_UNKNOWN, Pause, PauseCause, Position,
+    PositionState, QueueState,
+};
 use bedside_runtime::WheelPair;
 use bedside_runtime::actors::Fault;
 use bedside_runtime::actors::Sample;
@@ -37,12 +40,15 @@ impl From<Pose> for PoseView {
     }
 }
 
-/// What the robot is doing, in one word, most pressing first.
+/// What the robot is doing, in one word, most pressing first. The one word hides what else
+/// holds: `conditions` lists all of it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Mode {
-    /// A fault is latched: the motors are stopped until it is reset.
+    /// A fault is latched (an emergency stop is one): the motors are stopped until it is reset.
     Faulted,
+    /// The pose is not trusted: nothing moves by itself until it is fixed or confirmed.
+    Lost,
     /// A mission is driving.
     Driving,
     /// A mission is active but not driving (waiting for a load, say).
@@ -52,23 +58,124 @@ pub enum Mode {
     Idle,
 }
 
-/// The mode from the parts of the status.
-pub fn mode(faulted: bool, motion: MotionState, active: bool, paused: bool) -> Mode {
-    match (faulted, motion, active, paused) {
-        (true, ..) => Mode::Faulted,
-        (_, MotionState::Running { .. }, ..) => Mode::Driving,
-        (_, _, true, _) => Mode::Working,
-        (_, _, _, true) => Mode::Paused,
-        _ => Mode::Idle,
+/// The parts of the status the one-word mode is chosen from.
+#[derive(Debug, Clone, Copy)]
+pub struct ModeParts {
+    pub faulted: bool,
+    pub lost: bool,
+    pub motion: MotionState,
+    pub active: bool,
+    pub paused: bool,
+}
+
+/// The mode from the parts of the status, most pressing first.
+pub fn mode(parts: ModeParts) -> Mode {
+    if parts.faulted {
+        Mode::Faulted
+    } else if matches!(parts.motion, MotionState::Running { .. }) {
+        // Driving (a joystick while lost, say) is what someone beside the robot must know.
+        Mode::Driving
+    } else if parts.lost {
+        Mode::Lost
+    } else if parts.active {
+        Mode::Working
+    } else if parts.paused {
+        Mode::Paused
+    } else {
+        Mode::Idle
     }
+}
+
+/// One condition that holds now. Several hold at once — a fault, a lost pose and an operator's
+/// pause, say — and each is listed, so none hides behind another.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "condition", rename_all = "kebab-case")]
+pub enum Condition {
+    /// An emergency stop is latched (reset with `POST /faults/reset`).
+    EStopped { reason: String },
+    /// Another fault is latched (reset with `POST /faults/reset` once its cause is gone).
+    Faulted { fault: String },
+    /// The pose is not trusted.
+    Lost { reason: String },
+    /// The joystick has control.
+    Manual,
+    /// A home fix is being taken.
+    Relocalising,
+    /// The queue is paused, for this reason (each cause has its own way out).
+    Paused { cause: PauseCause, reason: String },
+}
+
+/// Who has control, as the status tells it: the mode actor's mode, except that "autonomous"
+/// while the queue does not know the position (after a restart) is not what holds — the
+/// missions cannot run until the pose is confirmed or fixed — so it is shown as lost, with the
+/// restart's reason.
+pub fn control(
+    mode: bedside_runtime::mode::Mode,
+    position: &Position,
+) -> bedside_runtime::mode::Mode {
+    use bedside_runtime::mode::Mode as Control;
+    match mode {
+        Control::Autonomous if position.state == PositionState::Unknown => Control::Lost {
+            reason: POSITION_UNKNOWN.to_string(),
+        },
+        other => other,
+    }
+}
+
+/// Every condition that holds: the latched fault, who has control if not the missions, and
+/// every pause.
+pub fn conditions(
+    fault: Option<&Fault>,
+    control: &bedside_runtime::mode::Mode,
+    pauses: &[Pause],
+) -> Vec<Condition> {
+    use bedside_runtime::mode::Mode as Control;
+    let mut out = Vec::new();
+    match fault {
+        Some(Fault::EmergencyStop { reason }) => out.push(Condition::EStopped {
+            reason: reason.clone(),
+        }),
+        Some(fault) => out.push(Condition::Faulted {
+            fault: fault.to_string(),
+        }),
+        None => {}
+    }
+    match control {
+        Control::Lost { reason }
+        | Control::StoppedOnFault {
+            lost: Some(reason), ..
+        } => out.push(Condition::Lost {
+            reason: reason.clone(),
+        }),
+        Control::Manual { lost } => {
+            if *lost {
+                out.push(Condition::Lost {
+                    reason: "taken over by the joystick while lost".into(),
+                });
+            }
+            out.push(Condition::Manual);
+        }
+        Control::Relocalising => out.push(Condition::Relocalising),
+        Control::Autonomous | Control::StoppedOnFault { lost: None, .. } => {}
+    }
+    out.extend(pauses.iter().map(|p| Condition::Paused {
+        cause: p.cause,
+        reason: p.reason.clone(),
+    }));
+    out
 }
 
 /// Everything a dashboard shows at a glance.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Status {
+    /// The most pressing condition in one word.
     pub mode: Mode,
+    /// Every condition that holds now (empty: all well), most pressing first.
+    pub conditions: Vec<Condition>,
     /// Who drives: the missions, nobody (lost), the joystick, or stopped on a fault.
     pub control: bedside_runtime::mode::Mode,
+    /// Whether the pose is known (unknown, confirmed or fixed), since when and by what.
+    pub position: Position,
     /// Odometry's pose.
     pub pose: PoseView,
     pub distance_since_fix_mm: f64,
@@ -132,14 +239,22 @@ pub async fn snapshot(api: &ApiState) -> Result<Status, ApiError> {
         .find(|r| matches!(r.state, MissionState::Active { .. }))
         .cloned();
     let queue = api.missions.state();
+    let position = api.missions.position();
+    let control = control(api.modes.mode(), &position);
+    let conditions = conditions(fault.as_ref(), &control, &api.missions.pauses());
     Ok(Status {
-        mode: mode(
-            fault.is_some(),
-            motion.state,
-            active.is_some(),
-            matches!(queue, QueueState::Paused { .. }),
-        ),
-        control: api.modes.mode(),
+        mode: mode(ModeParts {
+            faulted: fault.is_some(),
+            lost: conditions
+                .iter()
+                .any(|c| matches!(c, Condition::Lost { .. })),
+            motion: motion.state,
+            active: active.is_some(),
+            paused: matches!(queue, QueueState::Paused { .. }),
+        }),
+        conditions,
+        control,
+        position,
         pose: estimate.pose.into(),
         distance_since_fix_mm: estimate.distance_since_fix_mm,
         queue,
@@ -245,11 +360,89 @@ mod tests {
     #[test]
     fn the_mode_names_the_most_pressing_state() {
         let running = MotionState::Running { segment: 0, of: 3 };
-        assert_eq!(mode(true, running, true, false), Mode::Faulted);
-        assert_eq!(mode(false, running, true, true), Mode::Driving);
-        assert_eq!(mode(false, MotionState::Idle, true, false), Mode::Working);
-        assert_eq!(mode(false, MotionState::Idle, false, true), Mode::Paused);
-        assert_eq!(mode(false, MotionState::Idle, false, false), Mode::Idle);
+        let parts = |faulted, lost, motion, active, paused| ModeParts {
+            faulted,
+            lost,
+            motion,
+            active,
+            paused,
+        };
+        let idle = MotionState::Idle;
+        assert_eq!(mode(parts(true, true, running, true, true)), Mode::Faulted);
+        assert_eq!(mode(parts(false, true, running, true, true)), Mode::Driving);
+        assert_eq!(mode(parts(false, true, idle, true, true)), Mode::Lost);
+        assert_eq!(mode(parts(false, false, idle, true, false)), Mode::Working);
+        assert_eq!(mode(parts(false, false, idle, false, true)), Mode::Paused);
+        assert_eq!(mode(parts(false, false, idle, false, false)), Mode::Idle);
+    }
+
+    /// Issue 14 item 13: a fault, a lost pose and a pause all show, none behind another.
+    #[test]
+    fn every_condition_that_holds_is_listed() {
+        use bedside_runtime::mode::Mode as Control;
+        let fault = Fault::EmergencyStop {
+            reason: "nurse".into(),
+        };
+        let control = Control::StoppedOnFault {
+            fault: fault.to_string(),
+            lost: Some("ranges disagree".into()),
+        };
+        let pauses = [
+            Pause {
+                cause: PauseCause::Operator,
+                reason: "patient asleep".into(),
+            },
+            Pause {
+                cause: PauseCause::PositionUnknown,
+                reason: POSITION_UNKNOWN.into(),
+            },
+        ];
+        assert_eq!(
+            conditions(Some(&fault), &control, &pauses),
+            vec![
+                Condition::EStopped {
+                    reason: "nurse".into()
+                },
+                Condition::Lost {
+                    reason: "ranges disagree".into()
+                },
+                Condition::Paused {
+                    cause: PauseCause::Operator,
+                    reason: "patient asleep".into()
+                },
+                Condition::Paused {
+                    cause: PauseCause::PositionUnknown,
+                    reason: POSITION_UNKNOWN.into()
+                },
+            ]
+        );
+        assert!(conditions(None, &Control::Autonomous, &[]).is_empty());
+    }
+
+    /// Issue 14 item 6: "autonomous" is not what holds while the position is unknown.
+    #[test]
+    fn control_is_not_autonomous_while_the_position_is_unknown() {
+        use bedside_runtime::mode::Mode as Control;
+        let position = |state| Position {
+            state,
+            since_ms: 0,
+            by: "test".into(),
+        };
+        assert!(matches!(
+            control(Control::Autonomous, &position(PositionState::Unknown)),
+            Control::Lost { .. }
+        ));
+        assert_eq!(
+            control(Control::Autonomous, &position(PositionState::Fixed)),
+            Control::Autonomous
+        );
+        assert_eq!(
+            control(
+                Control::Manual { lost: false },
+                &position(PositionState::Unknown)
+            ),
+            Control::Manual { lost: false }
+        );
     }
 
     #[test]

@@ -153,10 +153,8 @@ fn ask(client: &Client, call: Call) -> Result<String, ClientError> {
                 m.retain(|_, v| !v.is_null());
             }
             let priority = if urgent { "urgent" } else { "normal" };
-            let record = client.post(
-                "/missions",
-                Some(&json!({ "mission": mission, "priority": priority })),
-            )?;
+            let body = json!({ "mission": mission, "priority": priority });
+            let record = submit_once(client, &body)?;
             Ok(format!("queued mission #{}", record["id"]))
         }
         Call::Mission(MissionCommand::List) => {
@@ -197,12 +195,138 @@ fn ask(client: &Client, call: Call) -> Result<String, ClientError> {
             };
             Ok(pretty(&client.post("/pose/confirm", body.as_ref())?))
         }
-        Call::Status => Ok(pretty(&client.get("/status")?)),
+        Call::Status => Ok(status_in_words(&client.get("/status")?)),
         Call::Estop { reason: r } => Ok(pretty(&client.post("/estop", reason(r).as_ref())?)),
         Call::Reset => Ok(pretty(&client.post("/faults/reset", None)?)),
-        Call::AtHome => Ok(pretty(&client.post("/home/arrived", None)?)),
+        // The API answers after the fix's outcome (bounded: `AT_HOME_WAIT`), so a failed or
+        // unfinished fix is an error here and the exit code says so.
+        Call::AtHome => {
+            let answer = client.post("/home/arrived", None)?;
+            let fixed = &answer["fixed"];
+            Ok(format!(
+                "re-localised at home: {} ({} ranges, largest residual {:.0} mm)",
+                pose_in_words(&fixed["after"]),
+                fixed["observations"],
+                fixed["max_residual_mm"].as_f64().unwrap_or(f64::NAN)
+            ))
+        }
         Call::ReleaseManual => Ok(pretty(&client.post("/manual/release", None)?)),
     }
+}
+
+/// Submits a mission with an `Idempotency-Key`, and retries once with the same key if the
+/// connection dropped: the runtime may have stored the mission before the answer was lost, and
+/// the key makes the retry return that mission instead of queuing a second one.
+fn submit_once(client: &Client, body: &Value) -> Result<Value, ClientError> {
+    let key = idempotency_key();
+    let headers = [("Idempotency-Key", key.as_str())];
+    match client.post_with_headers("/missions", Some(body), &headers) {
+        Err(ClientError::Unreachable { .. } | ClientError::Unreadable(_)) => {
+            eprintln!("bedside: the connection dropped; asking again with the same key");
+            client.post_with_headers("/missions", Some(body), &headers)
+        }
+        answer => answer,
+    }
+}
+
+/// A key no other submission has: this host's process id and the time to the nanosecond (one
+/// submission per process).
+fn idempotency_key() -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos());
+    format!("bedside-cli-{}-{nanos}", std::process::id())
+}
+
+/// Text from the runtime as it may be printed: reasons are free text someone sent, so control
+/// and bidi-override characters are shown escaped rather than acted on by the terminal.
+fn shown(text: &str) -> String {
+    let unsafe_here = |c: char| {
+        c.is_control()
+            || ('\u{202a}'..='\u{202e}').contains(&c)
+            || ('\u{2066}'..='\u{2069}').contains(&c)
+    };
+    text.chars()
+        .map(|c| {
+            if unsafe_here(c) {
+                c.escape_unicode().to_string()
+            } else {
+                c.to_string()
+            }
+        })
+        .collect()
+}
+
+fn pose_in_words(p: &Value) -> String {
+    let n = |k: &str| p[k].as_f64().unwrap_or(f64::NAN);
+    format!(
+        "x {:.0} mm, y {:.0} mm, heading {:.1}°",
+        n("x_mm"),
+        n("y_mm"),
+        n("heading_deg")
+    )
+}
+
+/// `GET /status` in words: the one-word mode, then every condition that holds, who has control,
+/// whether the position is known, the pose, the queue and the motion.
+fn status_in_words(s: &Value) -> String {
+    let text = |v: &Value| shown(v.as_str().unwrap_or("?"));
+    let mut lines = vec![format!("mode: {}", text(&s["mode"]))];
+    let conditions = s["conditions"].as_array().cloned().unwrap_or_default();
+    if conditions.is_empty() {
+        lines.push("conditions: none".into());
+    }
+    for c in &conditions {
+        let line = match c["condition"].as_str() {
+            Some("e-stopped") => format!("emergency stop latched: {}", text(&c["reason"])),
+            Some("faulted") => format!("fault latched: {}", text(&c["fault"])),
+            Some("lost") => format!("lost: {}", text(&c["reason"])),
+            Some("manual") => "the joystick has control".to_string(),
+            Some("relocalising") => "re-localising at home".to_string(),
+            Some("paused") => format!(
+                "paused ({}): {}",
+                text(&c["cause"]).replace('-', " "),
+                text(&c["reason"])
+            ),
+            _ => c.to_string(),
+        };
+        lines.push(format!("  - {line}"));
+    }
+    let control = &s["control"];
+    let control_words = match control["mode"].as_str() {
+        Some("autonomous") => "the missions".to_string(),
+        Some("relocalising") => "nobody (re-localising)".to_string(),
+        Some("lost") => format!("nobody: lost ({})", text(&control["reason"])),
+        Some("manual") if control["lost"] == true => "the joystick (lost)".to_string(),
+        Some("manual") => "the joystick".to_string(),
+        Some("stopped-on-fault") => {
+            format!("nobody: stopped on a fault ({})", text(&control["fault"]))
+        }
+        _ => control.to_string(),
+    };
+    lines.push(format!("control: {control_words}"));
+    let position = &s["position"];
+    lines.push(format!(
+        "position: {} (by {})",
+        text(&position["state"]),
+        text(&position["by"])
+    ));
+    lines.push(format!(
+        "pose: {} ({:.0} mm on odometry since the last fix)",
+        pose_in_words(&s["pose"]),
+        s["distance_since_fix_mm"].as_f64().unwrap_or(f64::NAN)
+    ));
+    let active = match s["active"]["id"].as_u64() {
+        Some(id) => format!(", active: #{id}"),
+        None => String::new(),
+    };
+    lines.push(format!(
+        "queue: {}, {} queued{active}",
+        text(&s["queue"]["queue"]),
+        s["queued"]
+    ));
+    lines.push(format!("motion: {}", text(&s["motion"]["state"])));
+    lines.join("\n")
 }
 
 /// One mission on one line: id, state, priority, what.

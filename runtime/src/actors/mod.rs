@@ -74,6 +74,10 @@ pub enum Fault {
     /// row (a slow backend, a starved thread): its timing can no longer be trusted.
     #[error("the control loop overran {consecutive} periods in a row (limit {limit})")]
     Overrun { consecutive: u32, limit: u32 },
+    /// A fault that was latched when the runtime stopped (a crash, a power cut), restored from
+    /// the mission database: the robot does not move until it is reset, as before the restart.
+    #[error("{text} (latched before the restart)")]
+    BeforeRestart { text: String },
 }
 
 /// A fault's cause as it stands now, published by the actor that can observe it, so that the

@@ -6,11 +6,12 @@
 
 use super::Safety;
 use super::motion::MotionHandle;
-use super::relocaliser::{FixEvent, Prior, RelocaliserHandle};
+use super::relocaliser::{FixEvent, FixReport, Prior, RelocaliserHandle};
 use super::watchdog::WatchdogHandle;
 use crate::hal::Joystick;
 use crate::joystick::{JoystickIntent, JoystickMapper};
 use crate::mode::{Mode, ModeAction, ModeEvent, ModeMachine, ModeRefused};
+use std::time::Duration;
 use tokio::sync::{broadcast, mpsc, oneshot, watch};
 use tokio::task::JoinHandle;
 
@@ -22,6 +23,24 @@ enum Request {
 pub struct ModeHandle {
     mode: watch::Receiver<Mode>,
     requests: mpsc::Sender<Request>,
+    /// For the outcome of an "at home" fix.
+    relocaliser: RelocaliserHandle,
+}
+
+/// Why an "at home" re-localisation gave no fix.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum AtHomeError {
+    #[error(transparent)]
+    Refused(#[from] ModeRequestError),
+    /// The fix failed: the robot is lost.
+    #[error("re-localisation failed: {0}")]
+    Failed(String),
+    /// Not finished within the wait; it goes on, and the status shows its outcome.
+    #[error(
+        "the re-localisation did not finish within {} s; it goes on, and the status's `position` and `control` show its outcome",
+        .0.as_secs_f64()
+    )]
+    TimedOut(Duration),
 }
 
 /// The mode actor has stopped.
@@ -54,6 +73,29 @@ impl ModeHandle {
     /// "At home now": re-localise (the result arrives as a mode change).
     pub async fn at_home(&self) -> Result<(), ModeRequestError> {
         self.send(ModeEvent::AtHome).await
+    }
+
+    /// "At home now", and waits (at most `bound`) for the fix's outcome: the fix applied, or
+    /// why there is none.
+    pub async fn at_home_and_wait(&self, bound: Duration) -> Result<FixReport, AtHomeError> {
+        // Subscribed before asking, so the outcome cannot slip past.
+        let mut fixes = self.relocaliser.subscribe();
+        self.at_home().await?;
+        let outcome = async {
+            loop {
+                match fixes.recv().await {
+                    Ok(FixEvent::Succeeded(report)) => return Ok(report),
+                    Ok(FixEvent::Failed { reason }) => return Err(AtHomeError::Failed(reason)),
+                    Ok(FixEvent::Started) | Err(broadcast::error::RecvError::Lagged(_)) => {}
+                    Err(broadcast::error::RecvError::Closed) => {
+                        return Err(AtHomeError::Refused(ModeRequestError::Stopped));
+                    }
+                }
+            }
+        };
+        tokio::time::timeout(bound, outcome)
+            .await
+            .unwrap_or(Err(AtHomeError::TimedOut(bound)))
     }
 
     /// Gives manual control back to the missions (refused when the pose is not trusted).
@@ -90,6 +132,7 @@ pub fn spawn_modes(wiring: ModeParts) -> (ModeHandle, JoinHandle<()>) {
     let reader =
         joystick.map(|(device, mapper)| tokio::spawn(read_joystick(device, mapper, intent_tx)));
     let mut fixes = relocaliser.subscribe();
+    let relocaliser_handle = relocaliser.clone();
     let mut safety = watchdog.subscribe();
     let task = tokio::spawn(async move {
         let _reader = reader.map(AbortOnDrop);
@@ -159,6 +202,7 @@ pub fn spawn_modes(wiring: ModeParts) -> (ModeHandle, JoinHandle<()>) {
         ModeHandle {
             mode: mode_rx,
             requests: request_tx,
+            relocaliser: relocaliser_handle,
         },
         task,
     )

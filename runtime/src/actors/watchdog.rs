@@ -74,10 +74,14 @@ impl WatchdogHandle {
     }
 }
 
-/// When samples count as stale.
-#[derive(Debug, Clone, Copy)]
+/// When samples count as stale, and what is latched from the start.
+#[derive(Debug, Clone)]
 pub struct WatchdogConfig {
     pub stale_after: Duration,
+    /// A fault (or emergency stop) that was latched when the runtime last stopped, restored
+    /// from the mission database: the watchdog starts latched with it, and a reset clears it
+    /// once no cause is present, like any fault.
+    pub restored: Option<Fault>,
 }
 
 /// How stale the samples are at `now`: the time since the latest one, or the gap before it if
@@ -116,7 +120,17 @@ pub fn spawn_watchdog(
     samples: watch::Receiver<Option<Sample>>,
     conditions: Vec<watch::Receiver<Condition>>,
 ) -> (WatchdogHandle, JoinHandle<()>) {
-    let (safety_tx, safety_rx) = watch::channel(Safety::Clear);
+    let initial = match config.restored.clone() {
+        Some(fault) => {
+            tracing::error!(%fault, "restored a fault latched before the restart: stopped");
+            Safety::Faulted {
+                fault,
+                since: Instant::now(),
+            }
+        }
+        None => Safety::Clear,
+    };
+    let (safety_tx, safety_rx) = watch::channel(initial);
     let (fault_tx, mut fault_rx) = mpsc::channel::<Fault>(16);
     let (request_tx, mut request_rx) = mpsc::channel::<Request>(4);
     let task = tokio::spawn(async move {
@@ -263,8 +277,22 @@ mod tests {
         watch::Sender<Option<Sample>>,
         JoinHandle<()>,
     ) {
+        start_latched(None)
+    }
+
+    /// A watchdog that starts with `restored` latched, as after a restart.
+    fn start_latched(
+        restored: Option<Fault>,
+    ) -> (
+        WatchdogHandle,
+        watch::Sender<Option<Sample>>,
+        JoinHandle<()>,
+    ) {
         let (tx, rx) = watch::channel(None);
-        let config = WatchdogConfig { stale_after: STALE };
+        let config = WatchdogConfig {
+            stale_after: STALE,
+            restored,
+        };
         let (handle, task) = spawn_watchdog(config, Box::new(Quiet), rx, Vec::new());
         (handle, tx, task)
     }
@@ -341,6 +369,23 @@ mod tests {
             unreachable!()
         };
         assert_eq!(since, started + STALE);
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn a_restored_fault_is_latched_from_the_start_until_reset() {
+        let restored = Fault::EmergencyStop {
+            reason: "nurse".into(),
+        };
+        let (watchdog, tx, _task) = start_latched(Some(restored.clone()));
+        assert_eq!(watchdog.safety().fault(), Some(&restored));
+        publish_every_period(&tx, 3).await;
+        assert_eq!(
+            watchdog.safety().fault(),
+            Some(&restored),
+            "samples arriving do not clear it"
+        );
+        assert_eq!(watchdog.reset().await, Ok(()));
+        assert_eq!(watchdog.safety(), Safety::Clear);
     }
 
     #[test]

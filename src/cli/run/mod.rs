@@ -31,6 +31,10 @@ pub struct RunArgs {
     /// it is given; without it the run ends when the startup missions are done.
     #[arg(long)]
     serve: bool,
+    /// Take a 0-byte file at `missions.database` as a new, empty database (refused otherwise:
+    /// an empty file is what a crashed copy leaves). Sets `missions.init_database` for this run.
+    #[arg(long)]
+    init_database: bool,
 }
 
 /// `bedside run`: loads the configuration, fits it to `--fast`, and runs the robot on the async
@@ -41,11 +45,13 @@ pub fn main(args: RunArgs) -> ExitCode {
         fast,
         can_log,
         serve,
+        init_database,
     } = args;
     let mut config = match BedsideSettings::load(&config) {
         Ok(config) => config,
         Err(e) => return config_error(&e),
     };
+    config.missions.init_database |= init_database;
     if fast && !config.backend.uses_sim() {
         eprintln!(
             "--fast runs the simulator on a paused clock; this configuration uses no simulator"
