@@ -485,7 +485,11 @@ async fn a_failures_pause_survives_a_crash() {
         causes,
         vec![PauseCause::Failure, PauseCause::PositionUnknown]
     );
-    assert!(rig.missions.pauses()[0].reason.contains("mission #1 failed"));
+    assert!(
+        rig.missions.pauses()[0]
+            .reason
+            .contains("mission #1 failed")
+    );
 }
 
 /// Issue 14 item 10: a retried submission with the same key is the first mission, also after a

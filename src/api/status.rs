@@ -240,8 +240,11 @@ pub async fn snapshot(api: &ApiState) -> Result<Status, ApiError> {
         .cloned();
     let queue = api.missions.state();
     let position = api.missions.position();
-    let control = control(api.modes.mode(), &position);
-    let conditions = conditions(fault.as_ref(), &control, &api.missions.pauses());
+    let mode_now = api.modes.mode();
+    // From the mode actor's own mode: the restart's unknown position is listed once, as the
+    // pause it is, not again as "lost".
+    let conditions = conditions(fault.as_ref(), &mode_now, &api.missions.pauses());
+    let control = control(mode_now, &position);
     Ok(Status {
         mode: mode(ModeParts {
             faulted: fault.is_some(),
