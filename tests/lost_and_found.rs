@@ -261,3 +261,93 @@ async fn releasing_the_dead_man_mid_drive_stops_the_robot_within_one_sample() {
     // Manual driving never went above the manual speed limit.
     assert!(robot.odometer.estimate().distance_since_fix_mm > 100.0);
 }
+
+/// Issue 14 item 13: a fault latched while the robot is lost does not hide that it is lost, nor
+/// the queue's pause: the status lists all three.
+#[tokio::test(start_paused = true)]
+async fn a_fault_over_a_lost_robot_shows_the_fault_the_lost_pose_and_the_pause() {
+    let mut config = config();
+    config.sim.as_mut().unwrap().boxes.push(BoxSettings {
+        name: "laundry basket".into(),
+        x_min_mm: 0.0,
+        y_min_mm: 300.0,
+        x_max_mm: 200.0,
+        y_max_mm: 1100.0,
+    });
+    let (robot, _sim) = start(&config).await;
+    let (home, _) = run_mission(&robot, Mission::Home).await;
+    assert!(matches!(home.state, MissionState::Failed { .. }));
+    wait_for_mode(&robot, |m| matches!(m, Mode::Lost { .. })).await;
+    robot.watchdog.emergency_stop("nurse call");
+    wait_for_mode(&robot, |m| matches!(m, Mode::StoppedOnFault { .. })).await;
+    let api = bedside::api::ApiState::new(&robot, config.platform.mm_per_pulse);
+    let status = bedside::api::status::snapshot(&api).await.unwrap();
+    let kinds: Vec<String> = serde_json::to_value(&status.conditions)
+        .unwrap()
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["condition"].as_str().unwrap().to_string())
+        .collect();
+    assert_eq!(
+        kinds,
+        ["e-stopped", "lost", "paused"],
+        "{:#?}",
+        status.conditions
+    );
+    assert!(
+        matches!(&status.control, Mode::StoppedOnFault { lost: Some(_), .. }),
+        "{:?}",
+        status.control
+    );
+    assert_eq!(
+        status.position.state,
+        bedside_mission::PositionState::Unknown
+    );
+}
+
+/// Issue 14 item 6: after a restart on which the robot had moved, a successful home fix lifts
+/// the "position unknown" pause (only that one), and the status says where the pose came from.
+#[tokio::test(start_paused = true)]
+async fn after_a_restart_a_home_fix_lifts_the_position_unknown_pause() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = config();
+    config.missions.database = Some(dir.path().join("missions.db"));
+    {
+        let (robot, _sim) = start(&config).await;
+        let (record, _) = run_mission(&robot, Mission::Home).await;
+        assert_eq!(record.state, MissionState::Done);
+        robot.shutdown().await;
+    }
+    let (robot, _sim) = start(&config).await;
+    assert!(robot.missions.restored().position_unknown);
+    let api = bedside::api::ApiState::new(&robot, config.platform.mm_per_pulse);
+    let before = bedside::api::status::snapshot(&api).await.unwrap();
+    assert!(
+        matches!(before.control, Mode::Lost { .. }),
+        "not autonomous while the position is unknown: {:?}",
+        before.control
+    );
+    assert_eq!(
+        before.position.state,
+        bedside_mission::PositionState::Unknown
+    );
+    let fix = robot
+        .modes
+        .at_home_and_wait(Duration::from_secs(30))
+        .await
+        .expect("the fix succeeds at home");
+    println!("fixed: {} -> {}", fix.before, fix.after);
+    let mut state = robot.missions.subscribe_state();
+    tokio::time::timeout(
+        Duration::from_secs(5),
+        state.wait_for(|s| *s == QueueState::Running),
+    )
+    .await
+    .expect("the queue runs again")
+    .unwrap();
+    let after = bedside::api::status::snapshot(&api).await.unwrap();
+    assert_eq!(after.control, Mode::Autonomous);
+    assert_eq!(after.position.state, bedside_mission::PositionState::Fixed);
+    assert!(after.conditions.is_empty(), "{:#?}", after.conditions);
+}

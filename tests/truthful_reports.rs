@@ -1,0 +1,63 @@
+//! What the client commands tell an operator, against a real `bedside run --serve` on the
+//! simulator: `bedside at-home` waits for the fix and exits non-zero with the reason when it
+//! fails (issue 14 item 12), and `bedside status` prints every condition in words (item 13).
+
+mod common;
+
+use common::cli::{bedside_with_env, text};
+use common::runtime::{Runtime, TOKEN};
+use serde_json::json;
+use std::time::Duration;
+
+/// Runs a client command against `runtime`.
+fn client(runtime: &Runtime, args: &[&str]) -> (Option<i32>, String) {
+    let mut all: Vec<&str> = args.to_vec();
+    all.extend(["--api", runtime.base.as_str()]);
+    let out = bedside_with_env(&all, &[("BEDSIDE__API__TOKEN", TOKEN)]);
+    (out.status.code(), text(&out))
+}
+
+#[test]
+fn at_home_exits_0_when_the_fix_succeeds_and_1_with_the_reason_when_it_fails() {
+    let dir = tempfile::tempdir().unwrap();
+    // At home, as the profile says: the fix succeeds.
+    let at_home = Runtime::start("", &dir.path().join("a.db"));
+    let (code, out) = client(&at_home, &["at-home"]);
+    assert_eq!(code, Some(0), "{out}");
+    assert!(out.contains("re-localised at home"), "{out}");
+    drop(at_home);
+
+    // Truly a metre out along x while it believes it is at home: the ranges disagree with the
+    // home pose, the fix is refused, and the command says so.
+    let carried_off = "[sim]\nstart = { x_mm = 1700.0, y_mm = 700.0, heading_deg = 180.0 }\n";
+    let away = Runtime::start(carried_off, &dir.path().join("b.db"));
+    let (code, out) = client(&away, &["at-home"]);
+    assert_eq!(code, Some(1), "{out}");
+    assert!(out.contains("re-localisation failed"), "{out}");
+    let status = away.wait_for("/status", Duration::from_secs(30), |s| {
+        s["control"]["mode"] == "lost"
+    });
+    assert_eq!(status["position"]["state"], "unknown", "{status:#}");
+}
+
+#[test]
+fn status_prints_every_condition_in_words() {
+    let dir = tempfile::tempdir().unwrap();
+    let runtime = Runtime::start("", &dir.path().join("c.db"));
+    let (code, answer) = runtime.post("/queue/pause", Some(json!({ "reason": "patient asleep" })));
+    assert_eq!(code, 200, "{answer}");
+    let (code, answer) = runtime.post("/estop", Some(json!({ "reason": "nurse call" })));
+    assert_eq!(code, 200, "{answer}");
+    let (code, out) = client(&runtime, &["status"]);
+    assert_eq!(code, Some(0), "{out}");
+    for line in [
+        "mode: faulted",
+        "emergency stop latched: nurse call",
+        "paused (operator): patient asleep",
+        "control: nobody: stopped on a fault",
+        "position: confirmed",
+    ] {
+        assert!(out.contains(line), "`{line}` missing from:\n{out}");
+    }
+    assert!(!out.contains('{'), "words, not JSON:\n{out}");
+}
