@@ -61,3 +61,64 @@ fn status_prints_every_condition_in_words() {
     }
     assert!(!out.contains('{'), "words, not JSON:\n{out}");
 }
+
+/// Reads one HTTP request's head (up to the blank line) from `stream`; returns it as text.
+fn read_head(stream: &mut std::net::TcpStream) -> String {
+    use std::io::Read;
+    let mut head = Vec::new();
+    let mut byte = [0u8; 1];
+    while !head.ends_with(b"\r\n\r\n") {
+        match stream.read(&mut byte) {
+            Ok(1) => head.push(byte[0]),
+            _ => break,
+        }
+    }
+    String::from_utf8_lossy(&head).to_string()
+}
+
+fn key_of(head: &str) -> Option<String> {
+    head.lines().find_map(|line| {
+        let (name, value) = line.split_once(':')?;
+        name.eq_ignore_ascii_case("idempotency-key")
+            .then(|| value.trim().to_string())
+    })
+}
+
+/// Issue 14 item 10: `bedside mission add` sends an `Idempotency-Key` and, when the connection
+/// drops before the answer, asks once more with the same key (so the runtime can return the
+/// mission it may already have stored instead of queuing a second one).
+#[test]
+fn mission_add_retries_a_dropped_connection_once_with_the_same_key() {
+    use std::io::Write;
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let address = listener.local_addr().unwrap().to_string();
+    let server = std::thread::spawn(move || {
+        // The first connection: the request is read, and the connection dropped unanswered.
+        let (mut first, _) = listener.accept().unwrap();
+        let first_head = read_head(&mut first);
+        drop(first);
+        // The retry is answered.
+        let (mut second, _) = listener.accept().unwrap();
+        let second_head = read_head(&mut second);
+        let body = r#"{"id":5,"mission":{"kind":"home"},"priority":"normal","state":{"state":"queued"},"created_ms":1}"#;
+        write!(
+            second,
+            "HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+            body.len()
+        )
+        .unwrap();
+        (first_head, second_head)
+    });
+    let out = bedside_with_env(&["mission", "add", "home", "--api", &address], &[]);
+    let (first, second) = server.join().unwrap();
+    let all = text(&out);
+    assert_eq!(out.status.code(), Some(0), "{all}");
+    assert!(all.contains("queued mission #5"), "{all}");
+    let key = key_of(&first).unwrap_or_else(|| panic!("no key in the first request:\n{first}"));
+    assert!(!key.is_empty());
+    assert_eq!(
+        key_of(&second),
+        Some(key),
+        "the retry carries the same key:\n{second}"
+    );
+}

@@ -69,6 +69,7 @@ impl MissionHandle {
         mission: Mission,
         priority: Priority,
     ) -> Result<MissionRecord, MissionError> {
+        // Without a key every submission is new; the other arms cannot happen.
         match self.submit_idempotent(mission, priority, None).await? {
             Submitted::New(record) | Submitted::Replayed(record) | Submitted::KeyReused(record) => {
                 Ok(record)
