@@ -286,3 +286,50 @@ pub async fn reset_fault(State(api): State<ApiState>) -> Result<Json<Value>, Api
     .await?;
     Ok(Json(json!({ "fault": null })))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use axum::http::HeaderValue;
+
+    fn headers(values: &[&[u8]]) -> HeaderMap {
+        let mut map = HeaderMap::new();
+        for v in values {
+            map.append(IDEMPOTENCY_KEY, HeaderValue::from_bytes(v).unwrap());
+        }
+        map
+    }
+
+    #[test]
+    fn a_key_is_taken_bare_or_quoted_and_names_the_same_key() {
+        assert_eq!(idempotency_key(&headers(&[])).unwrap(), None);
+        for raw in [&b"8e03978e-40d5"[..], &b"\"8e03978e-40d5\""[..]] {
+            assert_eq!(
+                idempotency_key(&headers(&[raw])).unwrap().as_deref(),
+                Some("8e03978e-40d5")
+            );
+        }
+    }
+
+    #[test]
+    fn a_malformed_key_is_refused_naming_the_header() {
+        let long = "k".repeat(IDEMPOTENCY_KEY_MAX + 1);
+        for bad in [
+            &b""[..],
+            &b"\"\""[..],
+            &b"tab\there"[..],
+            "caf\u{e9}".as_bytes(),
+            long.as_bytes(),
+            &b"in\"side"[..],
+        ] {
+            let err = idempotency_key(&headers(&[bad])).err().unwrap();
+            assert_eq!(err.status, StatusCode::UNPROCESSABLE_ENTITY, "{bad:?}");
+            assert!(
+                err.message.contains("Idempotency-Key"),
+                "{bad:?}: {}",
+                err.message
+            );
+        }
+        assert!(idempotency_key(&headers(&[b"a", b"b"])).is_err(), "twice");
+    }
+}
