@@ -69,6 +69,8 @@ pub enum BackendError {
     Odrive(#[from] bedside_socketcan::OpenError),
     #[error("joystick: {0}")]
     Joystick(String),
+    #[error("joystick script: {0}")]
+    JoystickScript(String),
     #[error("the Linux backend is selected but the configuration has no [linux] section")]
     NoLinuxSection,
     #[error(transparent)]
@@ -90,6 +92,43 @@ pub enum BackendError {
         backend: &'static str,
         source: Box<dyn std::error::Error + Send + Sync>,
     },
+}
+
+/// What kind of failure a [`BackendError`] is, for the exit code: a configuration that cannot
+/// work, hardware that is not there (yet), or neither.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FailureKind {
+    /// The configuration names something that cannot be opened as written; retrying cannot help.
+    Configuration,
+    /// The configuration is fine but its device is missing or does not answer (a CAN interface
+    /// that is down, a drive that does not reach closed loop, a device node that cannot be
+    /// opened): it may be there on a later try.
+    HardwareUnavailable,
+    /// Anything else (a log file that cannot be created, a backend that broke its contract).
+    Other,
+}
+
+impl BackendError {
+    /// Which kind of failure this is.
+    pub fn kind(&self) -> FailureKind {
+        match self {
+            BackendError::NoSimSection
+            | BackendError::NoOdriveSection
+            | BackendError::NeedsConnect
+            | BackendError::NoLinuxSection
+            | BackendError::Unknown { .. }
+            | BackendError::NotServed { .. }
+            | BackendError::JoystickScript(_)
+            | BackendError::Linux(bedside_linux::OpenError::Missing(_)) => {
+                FailureKind::Configuration
+            }
+            BackendError::Odrive(_)
+            | BackendError::Joystick(_)
+            | BackendError::Linux(bedside_linux::OpenError::Device(_))
+            | BackendError::Other { .. } => FailureKind::HardwareUnavailable,
+            BackendError::CanLog { .. } | BackendError::NotOpened { .. } => FailureKind::Other,
+        }
+    }
 }
 
 /// The future of [`Backend::connect`].

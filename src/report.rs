@@ -1,12 +1,13 @@
-//! The end-of-run table: for each mission, the commanded pose against the odometry pose and,
-//! in the simulator, the true pose. For a mission that renewed its position at home, the
+//! The end-of-run table: every mission of the run with its final state — done, failed, or never
+//! finished (still queued, active when the run stopped) — and for each, the commanded pose
+//! against the odometry pose and, in the simulator, the true pose. For a mission that renewed its position at home, the
 //! odometry pose is the one *before* the fix: after it, the "odometry error" would be the range
 //! finders' noise, not odometry's.
 
 use bedside_mission::{MissionRecord, MissionState};
 use bedside_runtime::pose::Pose;
 
-/// One finished mission with the simulator's ground truth, if any.
+/// One mission of the run with the simulator's ground truth when it finished, if any.
 #[derive(Debug, Clone)]
 pub struct MissionReport {
     pub record: MissionRecord,
@@ -41,8 +42,11 @@ fn state_cell(state: &MissionState) -> String {
         MissionState::Done => "done".into(),
         MissionState::Failed { reason } => format!("FAILED: {reason}"),
         MissionState::Cancelled => "cancelled".into(),
-        MissionState::Queued => "queued".into(),
-        MissionState::Active { description, .. } => format!("active: {description}"),
+        MissionState::Queued => "not started: still queued when the run ended".into(),
+        MissionState::Active { step, description } => format!(
+            "not finished: the run ended during step {}: {description}",
+            step + 1
+        ),
         MissionState::Interrupted { during } => format!("interrupted during: {during}"),
     }
 }
@@ -132,6 +136,38 @@ mod tests {
         assert!(table.contains("   5.0 mm  +0.50°"), "{table}");
         assert!(table.contains("   0.0 mm  +0.00°"), "{table}");
         assert!(table.contains("FAILED: bumper"), "{table}");
+    }
+
+    /// A mission that never started and one the run ended in have a row and say so.
+    #[test]
+    fn unfinished_missions_have_rows_that_say_so() {
+        let row = |id, state| MissionReport {
+            record: MissionRecord {
+                state,
+                ..MissionRecord::new(MissionId(id), Mission::Home, Priority::Normal)
+            },
+            true_pose: None,
+            odometry_before_fix: None,
+        };
+        let table = render(&[
+            row(
+                4,
+                MissionState::Active {
+                    step: 0,
+                    description: "drive to home".into(),
+                },
+            ),
+            row(5, MissionState::Queued),
+        ]);
+        assert_eq!(table.lines().count(), 5, "{table}");
+        assert!(
+            table.contains("not finished: the run ended during step 1: drive to home"),
+            "{table}"
+        );
+        assert!(
+            table.contains("not started: still queued when the run ended"),
+            "{table}"
+        );
     }
 
     #[test]

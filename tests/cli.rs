@@ -194,3 +194,46 @@ fn client_commands_say_when_no_runtime_answers() {
         "{all}"
     );
 }
+
+/// Issue 14 (15, 17): a run that ends on a fault exits 3, not 1 or 0; its table lists every
+/// mission with its final state — the failed one and the home mission that never started (it
+/// printed the header and no rows) — and the fault is named.
+#[test]
+fn a_run_that_ends_on_a_fault_exits_3_and_lists_every_mission() {
+    let file = profile(
+        "[[sim.faults]]\nafter_ms = 5000\nfor_ms = 1000\nfault = { kind = \"bumper-press\", mask = 1 }\n",
+    );
+    let out = bedside(&["run", "--fast", "--config", file.path().to_str().unwrap()]);
+    let all = text(&out);
+    assert_eq!(out.status.code(), Some(3), "{all}");
+    let table = &all[all.find("commanded x y θ").expect("the table")..];
+    assert!(table.contains("#1   fetch water"), "{table}");
+    assert!(
+        table.contains("FAILED: drive to shelf: stopped by a fault: bumper closed"),
+        "{table}"
+    );
+    assert!(table.contains("#2   home"), "{table}");
+    assert!(
+        table.contains("not started: still queued when the run ended"),
+        "{table}"
+    );
+    assert!(
+        table.contains("stopped on a fault: bumper closed"),
+        "{table}"
+    );
+    assert!(
+        !all.contains("StoppedOnFault") && !all.contains("{ "),
+        "Debug form: {all}"
+    );
+}
+
+/// `bedside --help` carries the exit codes' table, every code of it.
+#[test]
+fn help_lists_every_exit_code() {
+    let out = bedside(&["--help"]);
+    let all = text(&out);
+    assert!(out.status.success(), "{all}");
+    for code in ["  0 ", "  1 ", "  2 ", "  3 ", "  69 ", "  130 "] {
+        assert!(all.contains(code), "{code:?} not in: {all}");
+    }
+}

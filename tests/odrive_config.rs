@@ -66,6 +66,8 @@ fn fast_is_refused_with_the_can_backend() {
     assert!(text(&out).contains("needs real time"), "{}", text(&out));
 }
 
+/// A missing CAN interface is hardware unavailable (69), not a configuration error (2, which it
+/// was before issue 14): a script or systemd may retry it.
 #[test]
 fn a_missing_interface_is_a_clear_error_not_a_hang() {
     let started = Instant::now();
@@ -76,7 +78,7 @@ fn a_missing_interface_is_a_clear_error_not_a_hang() {
         .output()
         .expect("bedside runs");
     let all = text(&out);
-    assert_eq!(out.status.code(), Some(2), "{all}");
+    assert_eq!(out.status.code(), Some(69), "{all}");
     assert!(all.contains("cannot open CAN interface `nocan7`"), "{all}");
     assert!(started.elapsed() < Duration::from_secs(10));
 }

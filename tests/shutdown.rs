@@ -1,5 +1,7 @@
-//! Stopping: the supervisor's shutdown stops the motors before the actors, and Ctrl-C (SIGINT)
-//! or SIGTERM to a running `bedside run` does the same and exits with 130.
+//! Stopping: the supervisor's shutdown stops the motors before the actors, and every signal that
+//! would end a running `bedside run` — Ctrl-C (SIGINT), SIGTERM, SIGHUP (its terminal closed),
+//! SIGQUIT (Ctrl-\) — does the same and exits with 130; a closed stdout (SIGPIPE's case) ends
+//! nothing early.
 
 mod common;
 
@@ -100,18 +102,65 @@ fn interrupt_a_running_robot(signal: &str) -> (Option<i32>, String) {
     (code, seen)
 }
 
-#[test]
-fn ctrl_c_stops_the_motors_and_exits_130() {
-    let (code, out) = interrupt_a_running_robot("-INT");
+/// `signal` stopped the running robot the way SIGINT does: the run said so, the motors were
+/// confirmed stopped (the report's line, printed after the supervisor's stop), exit 130.
+fn assert_stopped_by(signal: &str, name: &str) {
+    let (code, out) = interrupt_a_running_robot(signal);
     assert_eq!(code, Some(130), "{out}");
-    assert!(out.contains("SIGINT: stopping the motors"), "{out}");
+    assert!(
+        out.contains(&format!("{name}: stopping the motors")),
+        "{out}"
+    );
     assert!(out.contains("motors stopped"), "{out}");
 }
 
 #[test]
+fn ctrl_c_stops_the_motors_and_exits_130() {
+    assert_stopped_by("-INT", "SIGINT");
+}
+
+#[test]
 fn sigterm_stops_the_motors_too() {
-    let (code, out) = interrupt_a_running_robot("-TERM");
-    assert_eq!(code, Some(130), "{out}");
-    assert!(out.contains("SIGTERM: stopping the motors"), "{out}");
-    assert!(out.contains("motors stopped"), "{out}");
+    assert_stopped_by("-TERM", "SIGTERM");
+}
+
+/// Issue 14 (5): closing the terminal that runs the robot (SIGHUP) killed it with the drives
+/// at their last command.
+#[test]
+fn sighup_stops_the_motors_too() {
+    assert_stopped_by("-HUP", "SIGHUP");
+}
+
+/// Issue 14 (5): SIGQUIT (Ctrl-\\) killed it with a core dump and the drives at their last command.
+#[test]
+fn sigquit_stops_the_motors_too() {
+    assert_stopped_by("-QUIT", "SIGQUIT");
+}
+
+/// `bedside run --fast | head -1`: the reader goes away after the first line. SIGPIPE is
+/// ignored (the Rust runtime's convention), each later write fails with EPIPE and is dropped,
+/// and the run carries on to its normal end: every startup mission done and the motors
+/// confirmed stopped (exit 0 says both), not killed by a signal.
+#[test]
+fn a_closed_stdout_does_not_end_the_run_early() {
+    use std::os::unix::process::ExitStatusExt as _;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_bedside"))
+        .args(["run", "--fast"])
+        .env_remove("RUST_LOG")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("bedside starts");
+    let stdout = child.stdout.take().expect("piped stdout");
+    let mut first = String::new();
+    BufReader::new(stdout)
+        .read_line(&mut first)
+        .expect("a first line");
+    assert!(first.starts_with("bedside:"), "{first}");
+    // The reader and the pipe are dropped here, as `head -1` exits.
+    let out = child.wait_with_output().expect("bedside exits");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.signal(), None, "killed by a signal: {stderr}");
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
 }

@@ -19,9 +19,9 @@ pub fn open(config: &BedsideSettings) -> Result<Option<Box<dyn Joystick>>, Backe
 
 fn script(path: &str) -> Result<Box<dyn Joystick>, BackendError> {
     let text = std::fs::read_to_string(path)
-        .map_err(|e| BackendError::Joystick(format!("cannot read {path}: {e}")))?;
+        .map_err(|e| BackendError::JoystickScript(format!("cannot read {path}: {e}")))?;
     let events = bedside_runtime::joystick::parse_script(&text)
-        .map_err(|e| BackendError::Joystick(format!("{path}: {e}")))?;
+        .map_err(|e| BackendError::JoystickScript(format!("{path}: {e}")))?;
     Ok(Box::new(bedside_runtime::joystick::ScriptedJoystick::new(
         events,
     )))

@@ -32,7 +32,8 @@ use std::process::ExitCode;
 #[command(
     name = "bedside",
     version,
-    about = "Control runtime for the mobile base of a nursing robot"
+    about = "Control runtime for the mobile base of a nursing robot",
+    after_help = EXIT_CODES_HELP
 )]
 pub struct Cli {
     #[command(subcommand)]
@@ -125,14 +126,70 @@ pub enum Command {
     },
 }
 
-/// Exit codes: 0 all missions done, 1 a mission failed or the runtime broke, 2 bad configuration,
-/// 130 stopped by a signal.
-pub const EXIT_FAILED: u8 = 1;
-pub const EXIT_CONFIG: u8 = 2;
-pub const EXIT_SIGNAL: u8 = 130;
+/// Every way `bedside` ends, and its exit code: the one place they are defined (the book's
+/// "Running the robot" page and `bedside --help` show the same table). Scripts and systemd tell
+/// the cases apart by the code alone: a configuration error will not go away by retrying, a
+/// missing device may (a CAN interface or an overlay that appears late at boot), a fault needs a
+/// person, a signal was someone's decision.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Exit {
+    /// 0: everything asked was done (every startup mission done, the motors confirmed stopped).
+    Success,
+    /// 1: a mission failed or did not finish, the runtime broke, the motors were not confirmed
+    /// stopped; for the client commands: the robot refused or could not be reached.
+    Failed,
+    /// 2: invalid configuration or command line; nothing was started.
+    Config,
+    /// 3: the run ended with a fault latched (bumper, drive, CAN, e-stop): the motors were
+    /// stopped on it and someone must look before the robot drives again.
+    Fault,
+    /// 69 (`EX_UNAVAILABLE` of sysexits.h): the configuration is valid but its hardware is not
+    /// there: a missing CAN interface, a drive that does not answer, a device node that cannot
+    /// be opened.
+    Unavailable,
+    /// 130: the run was stopped by a signal (SIGINT, SIGTERM, SIGHUP or SIGQUIT), motors first.
+    /// One code for all of them (the one of SIGINT, 128 + 2) so that a unit's
+    /// `SuccessExitStatus=130` and the scripts written for it hold; the run's output names the
+    /// signal.
+    Signal,
+}
 
-/// Prints a configuration error and exits with [`EXIT_CONFIG`].
+impl Exit {
+    /// The process exit code.
+    pub const fn code(self) -> u8 {
+        match self {
+            Exit::Success => 0,
+            Exit::Failed => 1,
+            Exit::Config => 2,
+            Exit::Fault => 3,
+            Exit::Unavailable => 69,
+            Exit::Signal => 130,
+        }
+    }
+}
+
+impl From<Exit> for ExitCode {
+    fn from(exit: Exit) -> Self {
+        ExitCode::from(exit.code())
+    }
+}
+
+/// The table of [`Exit`], for `bedside --help`.
+pub const EXIT_CODES_HELP: &str = "\
+Exit codes:
+  0    everything asked was done
+  1    a mission failed or did not finish, the runtime broke; a client command was refused
+  2    invalid configuration or command line (nothing was started)
+  3    the run ended on a latched fault (motors stopped on it)
+  69   hardware unavailable: a missing CAN interface, a drive that does not answer, a device
+  130  stopped by SIGINT, SIGTERM, SIGHUP or SIGQUIT (motors stopped first)";
+
+/// Shorthands of [`Exit`] for the commands that only know these two.
+pub const EXIT_FAILED: u8 = Exit::Failed.code();
+pub const EXIT_CONFIG: u8 = Exit::Config.code();
+
+/// Prints a configuration error and exits with [`Exit::Config`].
 pub fn config_error(e: &bedside::ConfigError) -> ExitCode {
     eprintln!("{e}");
-    ExitCode::from(EXIT_CONFIG)
+    Exit::Config.into()
 }

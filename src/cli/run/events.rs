@@ -1,5 +1,7 @@
 //! The event loop of a run: what happens is printed as it happens, until the run should end.
 
+use super::ledger::Ledger;
+use super::signals::Stopping;
 use super::start::Started;
 use bedside::report::MissionReport;
 use bedside_mission::{MissionEvent, MissionId, MissionState};
@@ -11,10 +13,10 @@ use tokio::sync::broadcast::error::RecvError;
 
 /// How the event loop ended, and what it saw of the missions.
 pub struct Outcome {
-    /// One per mission that finished during the run, in the order they finished.
-    pub reports: Vec<MissionReport>,
+    /// Every mission the run knew of, finished or not, in id order.
+    pub missions: Vec<MissionReport>,
     /// The signal that stopped the run.
-    pub stopped_by: Option<&'static str>,
+    pub stopped_by: Option<Stopping>,
     /// The actor whose exit broke the run.
     pub broken: Option<&'static str>,
 }
@@ -29,9 +31,10 @@ pub async fn event_loop(started: &mut Started, serve: bool) -> Outcome {
         sim,
         mission_events,
         expected,
+        known,
         ..
     } = started;
-    let mut reports: Vec<MissionReport> = Vec::new();
+    let mut ledger = Ledger::new(std::mem::take(known));
     let mut finished: BTreeSet<MissionId> = BTreeSet::new();
     let mut stopped_by = None;
     let mut broken = None;
@@ -39,11 +42,19 @@ pub async fn event_loop(started: &mut Started, serve: bool) -> Outcome {
     // The odometry pose the last fix started from, until the mission that made it finishes.
     let mut fix_before = None;
     let mut modes = robot.modes.subscribe();
+    // Without `serve`, a pause ends the run once the queue has settled: the mission whose
+    // failure paused it sends its final record only after the pause.
+    let mut ending = false;
+    let queue = robot.missions.clone();
     while serve || !expected.is_subset(&finished) {
         tokio::select! {
-            name = signals.recv() => {
-                say!("{name}: stopping the motors");
-                stopped_by = Some(name);
+            settled = queue.wait_idle(), if ending => {
+                let _ = settled;
+                break;
+            }
+            signal = signals.recv() => {
+                say!("{}: stopping the motors", signal.name);
+                stopped_by = Some(signal);
                 break;
             }
             actor = robot.actor_exited() => {
@@ -62,7 +73,7 @@ pub async fn event_loop(started: &mut Started, serve: bool) -> Outcome {
                 }
                 let mode = modes.borrow_and_update().clone();
                 if !matches!(mode, Mode::Autonomous | Mode::Relocalising) {
-                    say!("mode: {mode:?}");
+                    say!("mode: {}", describe_mode(&mode));
                 }
             }
             event = mission_events.recv() => match event {
@@ -70,6 +81,7 @@ pub async fn event_loop(started: &mut Started, serve: bool) -> Outcome {
                     if serve {
                         say!("mission {id} queued: {mission}");
                     }
+                    ledger.queued(id, mission);
                 }
                 Ok(MissionEvent::Waiting { .. }) => {}
                 Ok(MissionEvent::Resumed) => say!("queue resumed"),
@@ -78,6 +90,7 @@ pub async fn event_loop(started: &mut Started, serve: bool) -> Outcome {
                 Ok(MissionEvent::Motion { event, .. }) => print_motion(&event),
                 Ok(MissionEvent::StepStarted { id, step, description }) => {
                     say!("mission {id} step {}: {description}", step + 1);
+                    ledger.step_started(id, step, &description);
                 }
                 Ok(MissionEvent::OffTarget { drive, .. }) => say!("    {drive}"),
                 Ok(MissionEvent::Finished(record)) => {
@@ -90,23 +103,59 @@ pub async fn event_loop(started: &mut Started, serve: bool) -> Outcome {
                     let true_pose = sim.as_ref().map(|s| s.true_pose());
                     say!("mission {} {}: {}", record.id, record.mission, state_word(&record.state));
                     finished.insert(record.id);
-                    reports.push(MissionReport { record, true_pose, odometry_before_fix });
+                    ledger.finished(MissionReport { record, true_pose, odometry_before_fix });
                 }
                 Ok(MissionEvent::Paused { reason }) => {
                     say!("queue paused: {reason}");
-                    if !serve {
-                        break;
-                    }
+                    ending |= !serve;
                 }
                 Err(RecvError::Lagged(n)) => tracing::warn!(missed = n, "mission events lagged"),
                 Err(RecvError::Closed) => break,
             },
         }
     }
+    // What was sent before the loop ended but not yet read: the last mission's end, a home
+    // mission the policy queued.
+    while let Ok(event) = mission_events.try_recv() {
+        match event {
+            MissionEvent::Queued { id, mission } => ledger.queued(id, mission),
+            MissionEvent::Finished(record) => {
+                say!(
+                    "mission {} {}: {}",
+                    record.id,
+                    record.mission,
+                    state_word(&record.state)
+                );
+                let true_pose = sim.as_ref().map(|s| s.true_pose());
+                ledger.finished(MissionReport {
+                    record,
+                    true_pose,
+                    odometry_before_fix: fix_before.take(),
+                });
+            }
+            _ => {}
+        }
+    }
     Outcome {
-        reports,
+        missions: ledger.into_reports(),
         stopped_by,
         broken,
+    }
+}
+
+/// A mode as its `mode:` line says it: words, not the enum's `Debug` form.
+fn describe_mode(mode: &Mode) -> String {
+    match mode {
+        Mode::Autonomous => "autonomous".into(),
+        Mode::Relocalising => "re-localising at home".into(),
+        Mode::Lost { reason } => {
+            format!("lost ({reason}): steer the robot home and say it is at home")
+        }
+        Mode::Manual { lost: false } => "manual (the joystick has control)".into(),
+        Mode::Manual { lost: true } => {
+            "manual (the joystick has control; the position is not trusted)".into()
+        }
+        Mode::StoppedOnFault { fault } => format!("stopped on a fault: {fault}"),
     }
 }
 
@@ -170,5 +219,45 @@ fn state_word(state: &MissionState) -> String {
         MissionState::Cancelled => "cancelled".into(),
         MissionState::Interrupted { during } => format!("interrupted during {during}"),
         MissionState::Queued | MissionState::Active { .. } => "unfinished".into(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The defect of issue 14 (17): `mode: Manual { lost: false }` on stdout. Every mode reads as
+    /// words, none as Rust's `Debug` form.
+    #[test]
+    fn modes_are_described_in_words_not_debug_form() {
+        let modes = [
+            Mode::Autonomous,
+            Mode::Relocalising,
+            Mode::Lost {
+                reason: "the fix failed".into(),
+            },
+            Mode::Manual { lost: false },
+            Mode::Manual { lost: true },
+            Mode::StoppedOnFault {
+                fault: "bumper closed".into(),
+            },
+        ];
+        for mode in modes {
+            let text = describe_mode(&mode);
+            assert!(
+                !text.contains('{') && !text.contains("Manual") && !text.contains("lost:"),
+                "{text}"
+            );
+        }
+        assert_eq!(
+            describe_mode(&Mode::Manual { lost: false }),
+            "manual (the joystick has control)"
+        );
+        assert!(
+            describe_mode(&Mode::StoppedOnFault {
+                fault: "bumper closed".into()
+            })
+            .ends_with("bumper closed")
+        );
     }
 }

@@ -5,11 +5,12 @@
 //! stop, the end-of-run table and the exit code).
 
 mod events;
+mod ledger;
 mod report;
 mod signals;
 mod start;
 
-use super::{EXIT_CONFIG, EXIT_FAILED, config_error};
+use super::{Exit, config_error};
 use bedside::BedsideSettings;
 use bedside_runtime::timing::LoopKind;
 use std::path::PathBuf;
@@ -27,7 +28,7 @@ pub struct RunArgs {
     /// Write every CAN frame sent and received to FILE in candump's log format.
     #[arg(long, value_name = "FILE")]
     can_log: Option<PathBuf>,
-    /// Serve the API and keep running (until SIGINT or SIGTERM) to carry out the missions
+    /// Serve the API and keep running (until SIGINT, SIGTERM, SIGHUP or SIGQUIT) to carry out the missions
     /// it is given; without it the run ends when the startup missions are done.
     #[arg(long)]
     serve: bool,
@@ -50,11 +51,11 @@ pub fn main(args: RunArgs) -> ExitCode {
         eprintln!(
             "--fast runs the simulator on a paused clock; this configuration uses no simulator"
         );
-        return ExitCode::from(EXIT_CONFIG);
+        return Exit::Config.into();
     }
     if fast && config.backend.uses_hardware() {
         eprintln!("--fast runs on a paused clock; a hardware backend needs real time");
-        return ExitCode::from(EXIT_CONFIG);
+        return Exit::Config.into();
     }
     if fast && config.sampler.loop_kind != LoopKind::Tokio {
         // A paused clock only moves when every task waits; a thread sleeping on the
@@ -84,7 +85,7 @@ pub fn main(args: RunArgs) -> ExitCode {
         Ok(runtime) => runtime.block_on(run(config, serve, can_log)),
         Err(e) => {
             eprintln!("cannot start the async runtime: {e}");
-            ExitCode::from(EXIT_FAILED)
+            Exit::Failed.into()
         }
     }
 }
@@ -109,9 +110,9 @@ pub fn outputs_off(files: &[PathBuf]) -> ExitCode {
                 eprintln!("bedside: {e}");
             }
             if failures.is_empty() {
-                ExitCode::SUCCESS
+                Exit::Success.into()
             } else {
-                ExitCode::from(EXIT_FAILED)
+                Exit::Failed.into()
             }
         }
         Err(e) => config_error(&e),

@@ -1,8 +1,9 @@
 //! The end of a run: the robot stopped, the end-of-run table, and the exit code.
 
 use super::events::Outcome;
+use super::signals::Stopping;
 use super::start::Started;
-use crate::cli::{EXIT_FAILED, EXIT_SIGNAL};
+use crate::cli::Exit;
 use bedside::report;
 use bedside_mission::MissionState;
 use std::process::ExitCode;
@@ -11,8 +12,7 @@ use std::process::ExitCode;
 const SERVER_STOP_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(1);
 
 /// Stops the robot (motors first) and the API, prints the timing and the missions' table, and
-/// returns the exit code: 130 after a signal, 1 after an actor broke, a mission failed or did not
-/// finish, or the motors were not confirmed stopped; 0 otherwise.
+/// returns the exit code (see [`exit_code`]).
 pub async fn report(started: Started, outcome: Outcome) -> ExitCode {
     let Started {
         robot,
@@ -21,10 +21,12 @@ pub async fn report(started: Started, outcome: Outcome) -> ExitCode {
         ..
     } = started;
     let Outcome {
-        reports,
+        missions,
         stopped_by,
         broken,
     } = outcome;
+    // Read before the shutdown, whose own stop is not a fault of the run.
+    let fault = robot.watchdog.safety().fault().cloned();
     let shutdown = robot.shutdown().await;
     say!(
         "motors {}",
@@ -47,19 +49,101 @@ pub async fn report(started: Started, outcome: Outcome) -> ExitCode {
         }
     }
     say!();
-    say!("{}", report::render(&reports).trim_end());
+    say!("{}", report::render(&missions).trim_end());
+    if let Some(fault) = &fault {
+        say!("stopped on a fault: {fault}");
+    }
     let all_done = expected.iter().all(|id| {
-        reports
+        missions
             .iter()
             .any(|r| r.record.id == *id && r.record.state == MissionState::Done)
     });
-    let any_failed = reports
+    let any_failed = missions
         .iter()
         .any(|r| matches!(r.record.state, MissionState::Failed { .. }));
-    match (stopped_by, broken) {
-        (Some(_), _) => ExitCode::from(EXIT_SIGNAL),
-        (None, Some(_)) => ExitCode::from(EXIT_FAILED),
-        (None, None) if all_done && !any_failed && shutdown.motors_stopped => ExitCode::SUCCESS,
-        _ => ExitCode::from(EXIT_FAILED),
+    exit_code(&Ending {
+        stopped_by,
+        broken: broken.is_some(),
+        motors_stopped: shutdown.motors_stopped,
+        faulted: fault.is_some(),
+        all_done: all_done && !any_failed,
+    })
+    .into()
+}
+
+/// How a run ended, as far as its exit code cares.
+struct Ending {
+    /// The signal that stopped it.
+    stopped_by: Option<Stopping>,
+    /// An actor broke the run.
+    broken: bool,
+    motors_stopped: bool,
+    /// A fault was latched when the run ended.
+    faulted: bool,
+    /// Every startup mission done, none failed.
+    all_done: bool,
+}
+
+/// The exit code of a run, the first that applies: stopped by a signal (130); an
+/// actor broke or the motors were not confirmed stopped (1); a fault latched (3); a mission
+/// failed or did not finish (1); otherwise 0.
+fn exit_code(end: &Ending) -> Exit {
+    match end {
+        Ending {
+            stopped_by: Some(_),
+            ..
+        } => Exit::Signal,
+        Ending { broken: true, .. }
+        | Ending {
+            motors_stopped: false,
+            ..
+        } => Exit::Failed,
+        Ending { faulted: true, .. } => Exit::Fault,
+        Ending {
+            all_done: false, ..
+        } => Exit::Failed,
+        _ => Exit::Success,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const CLEAN: Ending = Ending {
+        stopped_by: None,
+        broken: false,
+        motors_stopped: true,
+        faulted: false,
+        all_done: true,
+    };
+
+    /// Each way a run ends has its code, and the more serious cause wins when several hold.
+    #[test]
+    fn each_ending_has_its_exit_code() {
+        assert_eq!(exit_code(&CLEAN), Exit::Success);
+        let failed = Ending {
+            all_done: false,
+            ..CLEAN
+        };
+        assert_eq!(exit_code(&failed), Exit::Failed);
+        let faulted = Ending {
+            faulted: true,
+            ..failed
+        };
+        assert_eq!(exit_code(&faulted).code(), 3);
+        let unconfirmed = Ending {
+            motors_stopped: false,
+            ..faulted
+        };
+        assert_eq!(exit_code(&unconfirmed), Exit::Failed);
+        let hup = Ending {
+            stopped_by: Some(Stopping {
+                name: "SIGHUP",
+                number: libc::SIGHUP,
+            }),
+            ..unconfirmed
+        };
+        assert_eq!(exit_code(&hup).code(), 130);
     }
 }

@@ -1,9 +1,11 @@
 //! The start of a run: everything between the parsed configuration and the first event.
 
 use super::signals::ShutdownSignals;
-use crate::cli::{EXIT_CONFIG, EXIT_FAILED};
+use crate::cli::Exit;
+use bedside::backends::FailureKind;
+use bedside::supervisor::StartError;
 use bedside::{BedsideSettings, Robot, api};
-use bedside_mission::{MissionEvent, MissionId, QueueState};
+use bedside_mission::{MissionEvent, MissionId, MissionRecord, QueueState};
 use bedside_sim::SimHandle;
 use std::collections::BTreeSet;
 use std::path::Path;
@@ -20,6 +22,9 @@ pub struct Started {
     pub mission_events: broadcast::Receiver<MissionEvent>,
     /// The startup missions this run queued; without `--serve` it ends when they have finished.
     pub expected: BTreeSet<MissionId>,
+    /// The missions the queue held once the run had started (restored and startup ones): the
+    /// first rows of the end-of-run table.
+    pub known: Vec<MissionRecord>,
     /// The API server, with `--serve`.
     pub api: Option<ApiServer>,
 }
@@ -33,7 +38,8 @@ pub struct ApiServer {
 /// Starts a run: listens for the signals, opens the devices, starts the robot, queues the
 /// startup missions (unless the database restored a queue), prints the banner and, with `serve`,
 /// starts the API. On failure it has printed why, stopped what it started, and returns the exit
-/// code: 2 if the backends cannot be opened, 1 otherwise.
+/// code: [`Exit::Config`] for a backend the configuration cannot open, [`Exit::Unavailable`] for
+/// hardware that is missing or does not answer, [`Exit::Failed`] otherwise.
 pub async fn start(
     config: &BedsideSettings,
     serve: bool,
@@ -44,16 +50,22 @@ pub async fn start(
         Ok(signals) => signals,
         Err(e) => {
             eprintln!(
-                "cannot listen for SIGINT and SIGTERM: {e}; not starting a robot that a signal could not stop"
+                "cannot listen for {}: {e}; not starting a robot that a signal could not stop",
+                ShutdownSignals::names()
             );
-            return Err(ExitCode::from(EXIT_FAILED));
+            return Err(Exit::Failed.into());
         }
     };
     let opened = match bedside::backends::connect(config, can_log).await {
         Ok(opened) => opened,
         Err(e) => {
+            let exit = match e.kind() {
+                FailureKind::Configuration => Exit::Config,
+                FailureKind::HardwareUnavailable => Exit::Unavailable,
+                FailureKind::Other => Exit::Failed,
+            };
             eprintln!("cannot open the backends: {e}");
-            return Err(ExitCode::from(EXIT_CONFIG));
+            return Err(exit.into());
         }
     };
     let sim = opened.sim;
@@ -61,12 +73,18 @@ pub async fn start(
         Ok(robot) => robot,
         Err(e) => {
             eprintln!("the robot did not start: {e}");
-            return Err(ExitCode::from(EXIT_FAILED));
+            // Devices that opened but deliver no counter sample are hardware not there.
+            let exit = match e {
+                StartError::NoSamples { .. } => Exit::Unavailable,
+                _ => Exit::Failed,
+            };
+            return Err(exit.into());
         }
     };
     let mission_events = robot.missions.subscribe();
     let expected = queue_startup_missions(config, &robot).await;
-    print_banner(config, &robot, sim.is_some()).await;
+    let known = robot.missions.list().await.unwrap_or_default();
+    print_banner(config, &robot, &known, sim.is_some());
 
     let api = if serve {
         match start_api(config, &robot).await {
@@ -74,7 +92,7 @@ pub async fn start(
             Err(message) => {
                 eprintln!("{message}");
                 robot.shutdown().await;
-                return Err(ExitCode::from(EXIT_FAILED));
+                return Err(Exit::Failed.into());
             }
         }
     } else {
@@ -86,6 +104,7 @@ pub async fn start(
         sim,
         mission_events,
         expected,
+        known,
         api,
     })
 }
@@ -121,11 +140,8 @@ async fn queue_startup_missions(config: &BedsideSettings, robot: &Robot) -> BTre
 
 /// The lines that say what is running: mode, backend, queue length, where the missions are kept
 /// and whether the queue is paused.
-async fn print_banner(config: &BedsideSettings, robot: &Robot, on_sim: bool) {
-    let queued = match robot.missions.list().await {
-        Ok(list) => list.iter().filter(|r| !r.state.is_finished()).count(),
-        Err(_) => 0,
-    };
+fn print_banner(config: &BedsideSettings, robot: &Robot, known: &[MissionRecord], on_sim: bool) {
+    let queued = known.iter().filter(|r| !r.state.is_finished()).count();
     say!(
         "bedside: {} on {} — {queued} mission(s) queued",
         config.controller.mode,
