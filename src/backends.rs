@@ -37,6 +37,45 @@ pub struct Devices {
 pub struct Opened {
     pub devices: Devices,
     pub sim: Option<SimHandle>,
+    /// What must finish after the devices are dropped and before the process exits.
+    pub closing: Closing,
+}
+
+/// The tasks of backends that still talk to their hardware once their devices are gone (the
+/// ODrive bus task sets both axes idle), so that the process does not exit — and the runtime
+/// cancel them — before those last words are out.
+#[derive(Default)]
+pub struct Closing {
+    tasks: Vec<tokio::task::JoinHandle<()>>,
+}
+
+impl Closing {
+    /// How long a backend may take to close once its devices are dropped.
+    const TIMEOUT: std::time::Duration = std::time::Duration::from_secs(1);
+
+    pub fn push(&mut self, task: tokio::task::JoinHandle<()>) {
+        self.tasks.push(task);
+    }
+
+    /// Waits for every backend to finish closing (each within a second); call after the
+    /// devices were dropped (after `Robot::shutdown`). Returns whether all finished in time.
+    pub async fn finish(self) -> bool {
+        let mut all = true;
+        for task in self.tasks {
+            match tokio::time::timeout(Self::TIMEOUT, task).await {
+                Ok(Ok(())) => {}
+                Ok(Err(e)) => {
+                    tracing::error!(error = %e, "a backend's closing task failed");
+                    all = false;
+                }
+                Err(_) => {
+                    tracing::error!("a backend did not finish closing within a second");
+                    all = false;
+                }
+            }
+        }
+        all
+    }
 }
 
 /// What one backend opened: a device for each role it was asked for.
@@ -49,6 +88,8 @@ pub struct Parts {
     /// The simulator's ground truth; only the simulator sets it, and only when its motors move
     /// its world (otherwise its truth would say nothing about the robot).
     pub sim: Option<SimHandle>,
+    /// A task that must finish after the devices are dropped (see [`Closing`]).
+    pub closing: Option<tokio::task::JoinHandle<()>>,
 }
 
 /// Why a backend could not be opened.
@@ -342,6 +383,12 @@ fn assemble(
             joystick: joystick::open(config)?,
         },
         sim: opened.iter_mut().find_map(|(_, p)| p.sim.take()),
+        closing: Closing {
+            tasks: opened
+                .iter_mut()
+                .filter_map(|(_, p)| p.closing.take())
+                .collect(),
+        },
     })
 }
 
@@ -368,6 +415,30 @@ fn take<T>(
 /// dies with the process and the ODrives stop on their own watchdog. Returns the failures.
 pub fn outputs_off(config: &BedsideSettings) -> Vec<HalError> {
     Backends::builtin().outputs_off(config)
+}
+
+/// Why the home fix cannot be trusted on this configuration, or `None` when it can: no range
+/// finders in `[ranging]`, or range finders on the simulator while the motors are not — the
+/// simulator's world moves only with its own motors, so its ranges would always "fix" the pose
+/// to the simulated home, wherever the real robot is (the ODrive profile, whose range finders
+/// stand in from the simulator). A home mission then only drives home, "at home" is refused
+/// with this reason, and `bedside run` and `config check` say so.
+pub fn home_fix_unavailable(config: &BedsideSettings) -> Option<String> {
+    let backend = &config.backend;
+    if config.ranging.sensors.is_empty() {
+        Some("no range finders in [ranging]".into())
+    } else if backend.range_finders.as_str() == crate::settings::SIM
+        && backend.motors.as_str() != crate::settings::SIM
+    {
+        Some(format!(
+            "the range finders are the simulator's (backend.range_finders = \"sim\") but the motors \
+             are \"{}\": the simulated world does not move with the robot, so its ranges cannot \
+             fix the robot's pose",
+            backend.motors
+        ))
+    } else {
+        None
+    }
 }
 
 /// The pose the robot starts in: the `home` place (validation guarantees it exists).

@@ -243,8 +243,11 @@ impl Robot {
         track(&mut actors, "modes", task);
         let links = QueueParts {
             mode: modes.subscribe(),
-            // Without range finders a home mission only drives home.
-            relocaliser: (!config.ranging.sensors.is_empty()).then(|| relocaliser.clone()),
+            // Without range finders that can fix the pose a home mission only drives home.
+            relocaliser: relocaliser
+                .unavailable()
+                .is_none()
+                .then(|| relocaliser.clone()),
         };
         let queue = QueueConfig {
             geometry: config.platform.geometry(),
@@ -398,5 +401,6 @@ fn relocaliser_config(config: &BedsideSettings) -> RelocaliserConfig {
         read_timeout: config.ranging.read_timeout(),
         settle: Duration::from_millis(home.settle_ms),
         max_range_mm: config.ranging.max_range_mm,
+        unavailable: crate::backends::home_fix_unavailable(config),
     }
 }

@@ -210,3 +210,57 @@ async fn a_mission_drives_on_the_added_backend() {
     let last = with_wheels(&ideal.0, |w| w.commands.last().copied());
     assert_eq!(last, Some(WheelPair::splat(DriveCommand::STOP)));
 }
+
+/// Issue 14 (16): on a robot whose motors are not the simulator's, the simulator's range finders
+/// see a world that never moves; the ODrive profile's home fix "fixed" the pose to the
+/// simulated home. Such a robot says the fix is unavailable and why, refuses "at home" with
+/// that reason without changing mode, and its home mission drives home without a fix.
+#[tokio::test(start_paused = true)]
+async fn simulated_range_finders_on_real_motors_give_no_home_fix() {
+    use bedside_runtime::actors::mode_switch::ModeRequestError;
+    use bedside_runtime::mode::Mode;
+    // The defaults, with their range finders (`configured`'s empty room has none).
+    let mut config = config();
+    config.backend = toml::from_str::<BackendSettings>(ON_IDEAL).expect("[backend] parses");
+    assert!(
+        !config.ranging.sensors.is_empty(),
+        "the defaults' range finders"
+    );
+    let reason = bedside::backends::home_fix_unavailable(&config).expect("unavailable");
+    assert!(
+        reason.contains("range finders are the simulator's") && reason.contains("\"ideal\""),
+        "{reason}"
+    );
+    let backends = Backends::builtin().with(Ideal::default());
+    let opened = backends.open(&config).expect("opens");
+    let robot = Robot::start(&config, opened.devices).await.expect("starts");
+    let mut fixes = robot.relocaliser.subscribe();
+
+    let refused = robot.modes.at_home().await.unwrap_err();
+    assert_eq!(refused, ModeRequestError::FixUnavailable(reason.clone()));
+    assert!(
+        refused
+            .to_string()
+            .starts_with("the home fix is unavailable: ")
+    );
+    assert_eq!(robot.modes.mode(), Mode::Autonomous);
+
+    let (record, _) = run_mission(&robot, bedside_mission::Mission::Home).await;
+    assert_eq!(record.state, MissionState::Done);
+    assert!(fixes.try_recv().is_err(), "no fix was attempted");
+    assert_eq!(robot.modes.mode(), Mode::Autonomous);
+    assert!(robot.shutdown().await.motors_stopped);
+}
+
+/// The simulator on its own (its motors move its world) and a robot without range finders:
+/// the first fixes, the second says there is nothing to fix with.
+#[test]
+fn the_home_fix_is_available_on_the_simulator_and_not_without_range_finders() {
+    let mut config = config();
+    assert_eq!(bedside::backends::home_fix_unavailable(&config), None);
+    config.ranging.sensors.clear();
+    assert_eq!(
+        bedside::backends::home_fix_unavailable(&config).as_deref(),
+        Some("no range finders in [ranging]")
+    );
+}

@@ -237,3 +237,22 @@ fn help_lists_every_exit_code() {
         assert!(all.contains(code), "{code:?} not in: {all}");
     }
 }
+
+/// Issue 14 (16): `config check` of the ODrive profile says that its home fix is unavailable
+/// and why; the simulator's default profile has a fix and says nothing.
+#[test]
+fn config_check_says_when_the_home_fix_is_unavailable() {
+    let out = bedside(&["config", "check", "config/odrive-can.toml"]);
+    let all = text(&out);
+    assert!(out.status.success(), "{all}");
+    assert!(
+        all.contains("note: home fix unavailable: the range finders are the simulator's"),
+        "{all}"
+    );
+    let out = bedside(&["config", "check", "config/default.toml"]);
+    assert!(
+        !text(&out).contains("home fix unavailable"),
+        "{}",
+        text(&out)
+    );
+}

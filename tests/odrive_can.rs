@@ -268,7 +268,7 @@ async fn heartbeat_loss_stops_both_motors_within_the_timeout_and_latches_the_fau
     assert!(
         error
             .message
-            .contains("node 0 (left wheel): heartbeat lost"),
+            .contains("heartbeat lost on node 0 (left wheel)"),
         "{error}"
     );
     assert!(matches!(state, MissionState::Failed { reason } if reason.contains("heartbeat lost")));
@@ -314,16 +314,20 @@ async fn a_node_gone_silent_stops_both_motors() {
     else {
         return;
     };
-    // No estimates make the samples stale (6 × 50 ms here) before the heartbeat deadline
-    // (500 ms); either way both motors stop within the heartbeat timeout.
-    let timeout = Duration::from_millis(100) * HEARTBEAT_MISSES;
-    assert!(took <= timeout + SLACK, "{took:?}");
-    let named = match &fault {
-        Fault::StaleSamples { .. } => true,
-        Fault::Backend(e) => e.message.contains("node 1 (right wheel): heartbeat lost"),
-        _ => false,
+    // Issue 14 (14): the stop was "no counter sample for 151 ms" and came at the heartbeat
+    // deadline. The overdue estimates name the silent node one read before the samples would
+    // go stale (6 × 50 ms here, so 250 ms), long before the heartbeat deadline (500 ms).
+    let estimates_due = Duration::from_millis(50 * 5);
+    assert!(took <= estimates_due + SLACK, "{took:?}");
+    let Fault::Backend(error) = &fault else {
+        panic!("the cause, not a stale sample: {fault:?}")
     };
-    assert!(named, "{fault:?}");
+    assert!(
+        error
+            .message
+            .contains("encoder estimates lost on node 1 (right wheel)"),
+        "{error}"
+    );
     assert!(matches!(state, MissionState::Failed { .. }));
 }
 

@@ -73,11 +73,18 @@ impl Backend for OdriveCan {
                 )),
                 None => None,
             };
-            let devices = bedside_socketcan::open(settings, &config.platform, log).await?;
+            // One counter read before the watchdog's stale-samples bound: a silent drive is
+            // named by the backend first (see `OdriveSettings::silence_limits`).
+            let period = config.sampler.period();
+            let estimates_due = period * config.watchdog.stale_after_periods.saturating_sub(1);
+            let devices =
+                bedside_socketcan::open(settings, &config.platform, estimates_due, log).await?;
             let wants = |role| roles.contains(&role);
             Ok(Parts {
                 counters: wants(Role::Counters).then(|| Box::new(devices.counters) as _),
                 motors: wants(Role::Motors).then(|| Box::new(devices.motors) as _),
+                // Sets both axes idle once the devices are dropped.
+                closing: Some(devices.bus),
                 ..Parts::default()
             })
         })

@@ -54,6 +54,7 @@ impl Backend for Sim {
             range_finders: wants(Role::RangeFinders)
                 .then(|| Box::new(sim.range_finders(Some(&config.ranging))) as _),
             sim: wants(Role::Motors).then(|| sim.handle()),
+            closing: None,
         })
     }
 }

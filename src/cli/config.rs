@@ -29,7 +29,11 @@ fn check(files: &[PathBuf]) -> ExitCode {
     match BedsideSettings::load(files) {
         Ok(config) => {
             let names: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();
-            say!("{}: valid\n\n{}", names.join(" + "), config.to_toml());
+            say!("{}: valid", names.join(" + "));
+            if let Some(reason) = bedside::backends::home_fix_unavailable(&config) {
+                say!("note: home fix unavailable: {reason}; a home mission only drives home");
+            }
+            say!("\n{}", config.to_toml());
             ExitCode::SUCCESS
         }
         Err(e) => config_error(&e),

@@ -3,15 +3,27 @@
 //! [`open`] brings both axes up (clear errors, velocity control, closed loop, and waits for the
 //! heartbeats to confirm it), then a bus task owns the axes: it reads every frame, keeps each
 //! axis' [`NodeMonitor`], sends each axis its setpoint at least every `keepalive_ms` (so the
-//! drives' own watchdog can be enabled), and on any fault — a lost heartbeat, an axis error, an
-//! axis leaving closed-loop control, a fatal CAN error frame, a socket error — sends `Estop` and
-//! a zero setpoint to both axes at once and latches the fault. The devices then answer every call
-//! with that fault as a typed [`HalError`], which the sampler and motion actors hand to the
-//! watchdog, which latches it and fails the mission with the decoded reason.
+//! drives' own watchdog can be enabled), and on any fault — a lost heartbeat, overdue encoder
+//! estimates (a silent drive), an axis error, an axis leaving closed-loop control, a fatal CAN
+//! error frame, a socket error — sends `Estop` and a zero setpoint to both axes at once and
+//! latches the fault. The devices then answer every call with that fault as a typed
+//! [`HalError`], which the sampler and motion actors hand to the watchdog, which latches it and
+//! fails the mission with the decoded reason: the fault's text is the CAN cause, naming every
+//! axis it concerns.
+//!
+//! A silent drive is caught at the counter read, not only at the bus task's next check: a read
+//! that finds an axis' estimates overdue answers with the silence fault and has the bus task
+//! trip at once. Its deadline lies one counter read before the samples would go stale (see
+//! [`crate::OdriveSettings::silence_limits`]), so the watchdog's stale-samples fault can never
+//! be the first, causeless, word on it.
+//!
+//! When both devices are gone the bus task sends a zero setpoint and `Set_Axis_State(IDLE)` to
+//! both axes — after a fault too — and ends; [`OdriveDevices::bus`] lets the caller wait for that
+//! before the process exits.
 
 use crate::candump::CanLog;
-use crate::link::{Incoming, Link};
-use crate::node::{Axis, NodeMonitor};
+use crate::link::{Incoming, Link, Transport};
+use crate::node::{Axis, Heard, NodeMonitor, SilenceLimits, silence};
 use crate::protocol::{
     AxisState, CONTROL_MODE_VELOCITY, DecodeError, INPUT_MODE_PASSTHROUGH, Message, cmd, encode,
 };
@@ -27,6 +39,7 @@ use bedside_runtime::wheels::{Wheel, WheelPair};
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::{mpsc, oneshot, watch};
+use tokio::task::JoinHandle;
 use tokio::time::Instant;
 
 /// The backend's name in errors and config.
@@ -49,10 +62,12 @@ impl Latched {
     }
 }
 
-/// What the bus task publishes: the latest estimate of each axis, and the fault if one latched.
-#[derive(Debug, Clone, Default)]
+/// What the bus task publishes: the latest estimate of each axis, when each was last heard
+/// from, and the fault if one latched.
+#[derive(Debug, Clone)]
 struct Status {
     estimates: WheelPair<Option<crate::node::Estimate>>,
+    heard: WheelPair<Heard>,
     fault: Option<Latched>,
 }
 
@@ -66,6 +81,8 @@ enum Request {
     },
     /// Ask both axes for their encoder estimates (RTR).
     Poll,
+    /// A device found a fault (a counter read found an axis silent): stop both axes now.
+    Trip(Latched),
 }
 
 /// Why the backend did not start.
@@ -94,17 +111,23 @@ pub enum OpenError {
     Bus { iface: String, reason: String },
 }
 
-/// The two devices the backend serves.
+/// The two devices the backend serves, and the bus task that owns the axes.
 pub struct OdriveDevices {
     pub counters: OdriveCounters,
     pub motors: OdriveMotors,
+    /// Ends once both devices are dropped, after it has set both axes idle: awaited before the
+    /// process exits, so that those last frames go out.
+    pub bus: JoinHandle<()>,
 }
 
 /// Opens `settings.interface`, brings both axes into closed-loop velocity control and starts the
 /// bus task. Fails, naming the axis, if one does not confirm closed-loop control in time.
+/// `estimates_due` is how long cyclic estimates may be overdue before an axis is declared
+/// silent ([`OdriveSettings::silence_limits`]).
 pub async fn open(
     settings: &OdriveSettings,
     platform: &PlatformSettings,
+    estimates_due: Duration,
     log: Option<Arc<CanLog>>,
 ) -> Result<OdriveDevices, OpenError> {
     let iface = settings.interface.clone();
@@ -112,6 +135,17 @@ pub async fn open(
         iface: iface.clone(),
         source,
     })?;
+    open_on(link, settings, platform, estimates_due).await
+}
+
+/// [`open`] on any [`Transport`] (an in-process bus in the tests).
+pub async fn open_on<T: Transport>(
+    link: T,
+    settings: &OdriveSettings,
+    platform: &PlatformSettings,
+    estimates_due: Duration,
+) -> Result<OdriveDevices, OpenError> {
+    let iface = link.iface().to_string();
     let now = Instant::now();
     let ids = settings.node_ids();
     let mut nodes = WheelPair::new(Wheel::Left, Wheel::Right).map(|wheel| {
@@ -120,7 +154,6 @@ pub async fn open(
                 node: *ids.get(wheel),
                 wheel,
             },
-            settings.heartbeat_timeout(),
             now,
         )
     });
@@ -128,15 +161,17 @@ pub async fn open(
     let origin_of = |n: &NodeMonitor| n.estimate().map_or(0.0, |e| f64::from(e.pos_turns));
     let origin = WheelPair::new(origin_of(&nodes.left), origin_of(&nodes.right));
     let scale = settings.scale(platform);
-    let (status_tx, status_rx) = watch::channel(Status {
-        estimates: WheelPair::new(nodes.left.estimate(), nodes.right.estimate()),
-        fault: None,
-    });
-    let (request_tx, request_rx) = mpsc::channel(8);
     let now = Instant::now();
     for node in [&mut nodes.left, &mut nodes.right] {
         node.rearm(now);
     }
+    let limits = settings.silence_limits(estimates_due);
+    let (status_tx, status_rx) = watch::channel(Status {
+        estimates: WheelPair::new(nodes.left.estimate(), nodes.right.estimate()),
+        heard: WheelPair::new(nodes.left.heard(), nodes.right.heard()),
+        fault: None,
+    });
+    let (request_tx, request_rx) = mpsc::channel(8);
     let bus = Bus {
         link: Arc::new(link),
         nodes,
@@ -144,10 +179,11 @@ pub async fn open(
         setpoint: WheelPair::splat(0.0),
         last_sent: WheelPair::splat(now),
         keepalive: settings.keepalive(),
+        limits,
         status: status_tx,
         fault: None,
     };
-    tokio::spawn(bus.run(request_rx));
+    let bus = tokio::spawn(bus.run(request_rx));
     tracing::info!(%iface, "ODrive axes in closed-loop velocity control");
     Ok(OdriveDevices {
         counters: OdriveCounters {
@@ -157,18 +193,20 @@ pub async fn open(
             origin,
             source: settings.encoder_estimates,
             request_timeout: Duration::from_millis(settings.request_timeout_ms),
+            limits,
         },
         motors: OdriveMotors {
             requests: request_tx,
         },
+        bus,
     })
 }
 
 /// Clear errors, velocity control with passthrough input, zero setpoint, closed loop; then wait
 /// until both heartbeats report closed-loop control without an error and both axes have sent an
 /// encoder estimate.
-async fn start_up(
-    link: &Link,
+async fn start_up<T: Transport>(
+    link: &T,
     settings: &OdriveSettings,
     nodes: &mut WheelPair<NodeMonitor>,
 ) -> Result<(), OpenError> {
@@ -260,19 +298,20 @@ async fn start_up(
 }
 
 /// The task that owns both axes after start-up.
-struct Bus {
-    link: Arc<Link>,
+struct Bus<T> {
+    link: Arc<T>,
     nodes: WheelPair<NodeMonitor>,
     scale: WheelScale,
     /// The velocity setpoint of each axis (motor turns/s), re-sent as the keepalive.
     setpoint: WheelPair<f32>,
     last_sent: WheelPair<Instant>,
     keepalive: Duration,
+    limits: SilenceLimits,
     status: watch::Sender<Status>,
     fault: Option<Latched>,
 }
 
-impl Bus {
+impl<T: Transport> Bus<T> {
     async fn run(mut self, mut requests: mpsc::Receiver<Request>) {
         // Checked twice per keepalive period: no axis goes longer than `keepalive` unaddressed,
         // and a lost heartbeat is seen within half a keepalive period of its deadline.
@@ -336,6 +375,7 @@ impl Bus {
                 self.send_all(&Message::Request(cmd::GET_ENCODER_ESTIMATES))
                     .await;
             }
+            Request::Trip(fault) => self.trip(fault.kind, fault.message).await,
         }
     }
 
@@ -364,10 +404,17 @@ impl Bus {
                         fault = Some(f);
                     }
                 }
-                if let Message::EncoderEstimates { .. } = message {
+                if matches!(
+                    message,
+                    Message::EncoderEstimates { .. } | Message::Heartbeat(_)
+                ) {
                     let estimates =
                         WheelPair::new(self.nodes.left.estimate(), self.nodes.right.estimate());
-                    self.status.send_modify(|s| s.estimates = estimates);
+                    let heard = WheelPair::new(self.nodes.left.heard(), self.nodes.right.heard());
+                    self.status.send_modify(|s| {
+                        s.estimates = estimates;
+                        s.heard = heard;
+                    });
                 }
                 if let Some(f) = fault {
                     self.trip(f.kind(), f.to_string()).await;
@@ -395,12 +442,11 @@ impl Bus {
 
     async fn on_tick(&mut self) {
         let now = Instant::now();
-        for wheel in Wheel::BOTH {
-            if let Err(f) = self.nodes.get(wheel).check(now)
-                && self.fault.is_none()
-            {
-                self.trip(f.kind(), f.to_string()).await;
-            }
+        let heard = [self.nodes.left.heard(), self.nodes.right.heard()];
+        if self.fault.is_none()
+            && let Some(f) = silence(&heard, self.limits, now)
+        {
+            self.trip(f.kind(), f.to_string()).await;
         }
         // Keepalive: an axis not addressed for half a period gets its setpoint again.
         let due = Wheel::BOTH
@@ -473,12 +519,23 @@ pub struct OdriveCounters {
     origin: WheelPair<f64>,
     source: EstimateSource,
     request_timeout: Duration,
+    limits: SilenceLimits,
 }
 
 impl OdriveCounters {
-    fn reading(&self, status: &Status) -> HalResult<CounterReading> {
+    fn reading(&self, status: &Status, now: Instant) -> HalResult<CounterReading> {
         if let Some(fault) = &status.fault {
             return Err(fault.hal(DeviceRole::Counters));
+        }
+        if let Some(f) = silence(&[status.heard.left, status.heard.right], self.limits, now) {
+            // The cause is known now: the bus task stops both axes without waiting for its
+            // next check (if its inbox is full it is busy with requests and checks soon).
+            let latched = Latched {
+                kind: f.kind(),
+                message: f.to_string(),
+            };
+            let _ = self.requests.try_send(Request::Trip(latched.clone()));
+            return Err(latched.hal(DeviceRole::Counters));
         }
         let (Some(left), Some(right)) = (status.estimates.left, status.estimates.right) else {
             return Err(HalError::new(
@@ -515,17 +572,27 @@ impl WheelCounters for OdriveCounters {
                     || (s.estimates.left.is_some_and(|e| e.received_at >= asked)
                         && s.estimates.right.is_some_and(|e| e.received_at >= asked))
             };
-            let waited = tokio::time::timeout(self.request_timeout, self.status.wait_for(answered));
-            match waited.await {
-                Ok(Ok(_)) => {}
-                Ok(Err(_)) => return Err(bus_gone(DeviceRole::Counters)),
+            let waited = tokio::time::timeout(self.request_timeout, self.status.wait_for(answered))
+                .await
+                .map(|answer| answer.is_ok());
+            match waited {
+                Ok(true) => {}
+                Ok(false) => return Err(bus_gone(DeviceRole::Counters)),
                 Err(_) => {
+                    let status = self.status.borrow();
+                    let silent: Vec<String> = [status.heard.left, status.heard.right]
+                        .iter()
+                        .zip([status.estimates.left, status.estimates.right])
+                        .filter(|(_, e)| e.is_none_or(|e| e.received_at < asked))
+                        .map(|(h, _)| h.axis.to_string())
+                        .collect();
                     return Err(HalError::new(
                         DeviceRole::Counters,
                         BACKEND,
                         ErrorKind::Timeout,
                         format!(
-                            "encoder estimates not answered within {} ms of the RTR request",
+                            "encoder estimates not answered by {} within {} ms of the RTR request",
+                            silent.join(" and "),
                             self.request_timeout.as_millis()
                         ),
                     ));
@@ -533,7 +600,7 @@ impl WheelCounters for OdriveCounters {
             }
         }
         let status = self.status.borrow().clone();
-        self.reading(&status)
+        self.reading(&status, Instant::now())
     }
 }
 
@@ -584,5 +651,226 @@ impl Drop for OdriveMotors {
     fn drop(&mut self) {
         let (reply, _) = oneshot::channel();
         let _ = self.requests.try_send(Request::Stop { reply });
+    }
+}
+
+/// The bus task against the drive emulator on an in-process bus, on tokio's paused clock: the
+/// keepalive period, how soon a silent drive is named and stopped, and the axes left idle.
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::emulator::{Emulator, EmulatorConfig, Injection};
+    use crate::memory::{MemoryBus, Sent};
+    use bedside_runtime::pose::Pose;
+    use bedside_runtime::settings::RoomSettings;
+    use bedside_sim::{SimSettings, SimWorld};
+
+    /// What the bedside crate passes with the ODrive profile's watchdog (3 × 50 ms): one read
+    /// before the samples would go stale.
+    const ESTIMATES_DUE: Duration = Duration::from_millis(100);
+    /// The sampler's period in the ODrive profile.
+    const READ_PERIOD: Duration = Duration::from_millis(50);
+
+    fn ms(n: u64) -> Duration {
+        Duration::from_millis(n)
+    }
+
+    struct Rig {
+        bus: MemoryBus,
+        host: usize,
+        emulator: Emulator,
+        devices: OdriveDevices,
+    }
+
+    async fn rig() -> Rig {
+        let settings = OdriveSettings::default();
+        let platform = PlatformSettings {
+            wheel_base_mm: 600.0,
+            wheel_diameter_mm: 114.0,
+            mm_per_pulse: 2.0,
+            full_command_speed_mm_s: 500.0,
+            body_radius_mm: 400.0,
+            left_wheel_scale: 1.0,
+            right_wheel_scale: 1.0,
+        };
+        let room = RoomSettings {
+            width_mm: 6000.0,
+            depth_mm: 4000.0,
+        };
+        let world = SimWorld::new(
+            &SimSettings::paper(),
+            &platform,
+            &room,
+            Pose::new(1000.0, 2000.0, 0.0),
+        );
+        let bus = MemoryBus::new("mem0");
+        let emulator = Emulator::start(
+            bus.endpoint(),
+            EmulatorConfig {
+                nodes: settings.node_ids(),
+                scale: settings.scale(&platform),
+                heartbeat_period: ms(settings.heartbeat_period_ms),
+                estimate_period: Some(ms(10)),
+                watchdog: None,
+            },
+            world,
+        );
+        let link = bus.endpoint();
+        let host = link.id();
+        let devices = open_on(link, &settings, &platform, ESTIMATES_DUE)
+            .await
+            .expect("both axes come up");
+        Rig {
+            bus,
+            host,
+            emulator,
+            devices,
+        }
+    }
+
+    /// The host's frames to `node`, decoded, with when they were sent.
+    fn sent_to(bus: &MemoryBus, host: usize, node: u8) -> Vec<(Instant, Message)> {
+        bus.history()
+            .iter()
+            .filter(|s| s.from == host)
+            .filter_map(|s| match s.frame.decode() {
+                Ok((n, m)) if n == node => Some((s.at, m)),
+                _ => None,
+            })
+            .collect()
+    }
+
+    fn last_from(history: &[Sent], from: usize, node: u8) -> Instant {
+        history
+            .iter()
+            .rev()
+            .find(|s| s.from == from && s.frame.decode().is_ok_and(|(n, _)| n == node))
+            .map(|s| s.at)
+            .expect("frames from the node")
+    }
+
+    /// Issue 14 (18): the keepalive guarantee, as the task keeps it on a clock nothing delays:
+    /// every axis is addressed at least every `keepalive_ms` (50 ms) with no command from the
+    /// robot at all. (A host that stalls the task stretches the gap by the stall: the drive's
+    /// own watchdog timeout must leave room for that — `odrive.drive_watchdog_timeout_ms`.)
+    #[tokio::test(start_paused = true)]
+    async fn every_axis_is_addressed_at_least_every_keepalive_period() {
+        let rig = rig().await;
+        let from = Instant::now();
+        tokio::time::sleep(Duration::from_secs(2)).await;
+        let keepalive = OdriveSettings::default().keepalive();
+        for node in [0, 1] {
+            let times: Vec<Instant> = sent_to(&rig.bus, rig.host, node)
+                .into_iter()
+                .map(|(at, _)| at)
+                .filter(|at| *at >= from)
+                .collect();
+            assert!(times.len() >= 40, "node {node}: {} frames", times.len());
+            let widest = times.windows(2).map(|w| w[1] - w[0]).max().expect("gaps");
+            assert!(widest <= keepalive, "node {node}: a gap of {widest:?}");
+        }
+    }
+
+    /// Issue 14 (14): a silent drive was reported as "no counter sample for 151 ms" and the
+    /// Estop reached the axes 212 ms after its last frame. A counter read — the sampler's, every
+    /// 50 ms — names the silent axis once its estimates are `ESTIMATES_DUE` overdue, which is
+    /// before the samples could go stale, and both axes get `Estop` at that read.
+    #[tokio::test(start_paused = true)]
+    async fn a_silent_drive_is_named_and_both_axes_stopped_before_the_samples_go_stale() {
+        let mut rig = rig().await;
+        tokio::time::sleep(ms(500)).await;
+        rig.emulator.inject(Injection::Silence { node: 1 }).await;
+        let error = loop {
+            tokio::time::sleep(READ_PERIOD).await;
+            if let Err(e) = rig.devices.counters.read().await {
+                break e;
+            }
+        };
+        let failed_at = Instant::now();
+        // The bus task takes the trip in its next turn; the paused clock stands still meanwhile.
+        for _ in 0..10 {
+            tokio::task::yield_now().await;
+        }
+        assert_eq!(Instant::now(), failed_at);
+        let history = rig.bus.history();
+        let emulator_id = history[0].from;
+        let last_heard = last_from(&history, emulator_id, 1);
+        assert_eq!(error.kind, ErrorKind::Timeout);
+        assert!(
+            error
+                .message
+                .starts_with("encoder estimates lost on node 1 (right wheel) for "),
+            "{error}"
+        );
+        assert!(!error.message.contains("node 0"), "{error}");
+        // One read period after the deadline at the latest: before the watchdog's bound.
+        assert!(
+            failed_at - last_heard < ESTIMATES_DUE + READ_PERIOD,
+            "{:?}",
+            failed_at - last_heard
+        );
+        for node in [0, 1] {
+            let estop = sent_to(&rig.bus, rig.host, node)
+                .into_iter()
+                .find(|(_, m)| *m == Message::Estop)
+                .map(|(at, _)| at)
+                .unwrap_or_else(|| panic!("no Estop to node {node}"));
+            assert!(estop <= failed_at, "node {node}: Estop after the read");
+        }
+        // The motors answer with the same cause.
+        let refused = rig
+            .devices
+            .motors
+            .command(WheelPair::splat(DriveCommand::STOP))
+            .await
+            .unwrap_err();
+        assert_eq!(refused.message, error.message);
+    }
+
+    /// Issue 14 (18): the axes are set idle on exit — after an axis error too (only `Estop` had
+    /// been seen): once both devices are dropped the bus task sends each axis a zero setpoint
+    /// and `Set_Axis_State(IDLE)`, after the `Estop`, and ends.
+    #[tokio::test(start_paused = true)]
+    async fn the_axes_are_set_idle_on_exit_after_an_axis_error() {
+        let mut rig = rig().await;
+        rig.emulator
+            .inject(Injection::AxisError {
+                node: 1,
+                error: 0x40,
+            })
+            .await;
+        let error = loop {
+            tokio::time::sleep(READ_PERIOD).await;
+            if let Err(e) = rig.devices.counters.read().await {
+                break e;
+            }
+        };
+        assert!(
+            error.message.contains("node 1 (right wheel): axis error"),
+            "{error}"
+        );
+        let OdriveDevices {
+            counters,
+            motors,
+            bus,
+        } = rig.devices;
+        drop((counters, motors));
+        tokio::time::timeout(Duration::from_secs(1), bus)
+            .await
+            .expect("the bus task ends once its devices are gone")
+            .expect("without a panic");
+        for node in [0, 1] {
+            let frames = sent_to(&rig.bus, rig.host, node);
+            let estop = frames
+                .iter()
+                .position(|(_, m)| *m == Message::Estop)
+                .expect("an Estop");
+            let after: Vec<&Message> = frames[estop..].iter().map(|(_, m)| m).collect();
+            assert_eq!(
+                after.last(),
+                Some(&&Message::SetAxisState(AxisState::IDLE)),
+                "node {node}: {after:?}"
+            );
+        }
     }
 }

@@ -8,7 +8,7 @@
 //! turns velocity setpoints into the world's drive commands, and takes fault injections
 //! ([`Injection`]) from a test or from the `bedside emulate` command line.
 
-use crate::link::{Incoming, Link};
+use crate::link::{Incoming, Transport};
 use crate::protocol::{
     AXIS_ERROR_ESTOP_REQUESTED, AXIS_ERROR_WATCHDOG_TIMER_EXPIRED, AxisError, AxisState,
     CONTROL_MODE_VELOCITY, Heartbeat, Message, cmd, encode,
@@ -219,8 +219,9 @@ pub struct Emulator {
 }
 
 impl Emulator {
-    /// Starts answering on `link` with `world` behind the axes.
-    pub fn start(link: Link, config: EmulatorConfig, world: SimWorld) -> Self {
+    /// Starts answering on `link` (a CAN interface, or an in-process bus in tests) with `world`
+    /// behind the axes.
+    pub fn start(link: impl Transport, config: EmulatorConfig, world: SimWorld) -> Self {
         let now = Instant::now();
         let axes = config
             .nodes
@@ -276,8 +277,8 @@ impl Drop for Emulator {
     }
 }
 
-struct Drive {
-    link: Link,
+struct Drive<T> {
+    link: T,
     config: EmulatorConfig,
     world: SimWorld,
     epoch: Instant,
@@ -287,7 +288,7 @@ struct Drive {
     status: watch::Sender<EmulatorStatus>,
 }
 
-impl Drive {
+impl<T: Transport> Drive<T> {
     async fn run(mut self, mut injections: mpsc::Receiver<Injection>) {
         let mut heartbeat = tokio::time::interval(self.config.heartbeat_period);
         // With RTR-only estimates the physics still advance at the default estimate rate.

@@ -5,7 +5,8 @@
 //! * [`units`]: drive fraction ↔ motor turns/s, motor turns ↔ encoder pulses, direction signs;
 //! * [`node`]: one axis as the host sees it (heartbeat deadline, state and error checks);
 //! * [`candump`]: candump's log format for `--can-log`;
-//! * [`link`]: the socket (the `socketcan` crate on tokio);
+//! * [`link`]: the socket (the `socketcan` crate on tokio), and the [`link::Transport`] trait
+//!   that it and [`memory`]'s in-process bus (for paused-clock tests) implement;
 //! * [`backend`]: the wheel counters and motors the runtime drives;
 //! * [`emulator`]: two axes with the simulator's physics behind them;
 //! * [`vcan`]: virtual interfaces for tests.
@@ -17,6 +18,7 @@ pub mod backend;
 pub mod candump;
 pub mod emulator;
 pub mod link;
+pub mod memory;
 pub mod node;
 pub mod protocol;
 pub mod settings;

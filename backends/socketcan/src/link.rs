@@ -14,6 +14,34 @@ use std::time::Duration;
 /// nobody acknowledges (unplugged, wrong bit rate), and waiting on it would hang the backend.
 const WRITE_TIMEOUT: Duration = Duration::from_millis(100);
 
+/// A CAN bus as the backend and the emulator use it: frames out, frames (and error frames) in.
+/// [`Link`] is a SocketCAN interface; [`crate::memory::MemoryBus`] is an in-process bus, so
+/// the bus task and the emulator run on tokio's paused clock in unit tests.
+pub trait Transport: Send + Sync + 'static {
+    /// The interface's name, for messages.
+    fn iface(&self) -> &str;
+
+    /// Sends one frame; fails rather than waiting forever on a full transmit queue.
+    fn send(&self, frame: &RawFrame) -> impl Future<Output = io::Result<()>> + Send;
+
+    /// The next frame. Must be cancel-safe: a dropped call loses no frame.
+    fn recv(&self) -> impl Future<Output = io::Result<Incoming>> + Send;
+}
+
+impl Transport for Link {
+    fn iface(&self) -> &str {
+        Link::iface(self)
+    }
+
+    fn send(&self, frame: &RawFrame) -> impl Future<Output = io::Result<()>> + Send {
+        Link::send(self, frame)
+    }
+
+    fn recv(&self) -> impl Future<Output = io::Result<Incoming>> + Send {
+        Link::recv(self)
+    }
+}
+
 /// What came off the bus.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Incoming {

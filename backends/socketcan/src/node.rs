@@ -1,5 +1,6 @@
 //! What the host knows about one drive axis, as a plain state machine: the last heartbeat, the
-//! last encoder estimate, and the checks that turn them into a [`NodeFault`].
+//! last encoder estimate, and the checks that turn them into a [`NodeFault`]. The silence checks
+//! ([`silence`]) look at both axes at once, so that one fault names every silent axis.
 //!
 //! Time is passed in, never read, so the checks are unit-tested without a clock or a bus.
 
@@ -31,15 +32,41 @@ impl fmt::Display for Axis {
     }
 }
 
+/// One axis that has been silent too long: how long, and when it last sent a heartbeat.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Silent {
+    pub axis: Axis,
+    pub silent_ms: u64,
+    /// How long ago its last heartbeat came (`None`: none since monitoring began).
+    pub heartbeat_ms: Option<u64>,
+}
+
+/// "node 0 (left wheel) for 310 ms and node 1 (right wheel) for 305 ms".
+fn list(axes: &[Silent], with_heartbeat: bool) -> String {
+    let one = |s: &Silent| {
+        let heartbeat = match (with_heartbeat, s.heartbeat_ms) {
+            (false, _) => String::new(),
+            (true, Some(ms)) => format!(", last heartbeat {ms} ms ago"),
+            (true, None) => ", no heartbeat yet".into(),
+        };
+        format!("{} for {} ms{heartbeat}", s.axis, s.silent_ms)
+    };
+    let parts: Vec<String> = axes.iter().map(one).collect();
+    parts.join(" and ")
+}
+
 /// Why an axis can no longer be driven.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum NodeFault {
-    #[error("{axis}: heartbeat lost: none for {silent_ms} ms ({allowed_ms} ms allowed)")]
-    HeartbeatLost {
-        axis: Axis,
-        silent_ms: u64,
-        allowed_ms: u64,
-    },
+    /// No heartbeat from these axes within the allowed time (the drives are off, unplugged or
+    /// hung): every axis past its deadline at the same check is named.
+    #[error("heartbeat lost on {} ({allowed_ms} ms allowed)", list(.axes, false))]
+    HeartbeatLost { axes: Vec<Silent>, allowed_ms: u64 },
+    /// No encoder estimate from these axes within the allowed time although they are expected
+    /// every few milliseconds (`encoder_estimates = "cyclic"`): a drive gone silent, seen long
+    /// before its heartbeat deadline.
+    #[error("encoder estimates lost on {} ({allowed_ms} ms allowed)", list(.axes, true))]
+    EstimatesLost { axes: Vec<Silent>, allowed_ms: u64 },
     #[error("{axis}: axis error {error} (state {state})")]
     AxisError {
         axis: Axis,
@@ -56,19 +83,74 @@ impl NodeFault {
     /// The HAL kind the watchdog sees.
     pub fn kind(&self) -> ErrorKind {
         match self {
-            NodeFault::HeartbeatLost { .. } => ErrorKind::Timeout,
+            NodeFault::HeartbeatLost { .. } | NodeFault::EstimatesLost { .. } => ErrorKind::Timeout,
             NodeFault::AxisError { .. } | NodeFault::NotClosedLoop { .. } => ErrorKind::DeviceFault,
             NodeFault::BadEstimate { .. } => ErrorKind::InvalidData,
         }
     }
 }
 
+/// When one axis was last heard from: all the silence checks need, cheap to copy and publish.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Heard {
+    pub axis: Axis,
+    /// When monitoring began (re-armed): deadlines count from here until something arrives.
+    pub since: Instant,
+    pub heartbeat: Option<Instant>,
+    pub estimate: Option<Instant>,
+}
+
+/// How long an axis may be silent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SilenceLimits {
+    /// Without a heartbeat (missed heartbeats × heartbeat period).
+    pub heartbeat: Duration,
+    /// Without an encoder estimate, when the drives send them by themselves; `None` when they
+    /// are asked for (each read then has its own timeout).
+    pub estimates: Option<Duration>,
+}
+
+/// The silence fault at `now`, naming every axis past a deadline, or `None`. A lost heartbeat is
+/// the stronger statement (nothing at all comes from the axis) and is reported over lost
+/// estimates; an estimate older than the limit counts (`>=`) so that a read exactly at the
+/// limit already names the cause.
+pub fn silence(heard: &[Heard], limits: SilenceLimits, now: Instant) -> Option<NodeFault> {
+    let ago = |t: Option<Instant>, since: Instant| {
+        now.saturating_duration_since(t.unwrap_or(since).max(since))
+    };
+    let ms = |d: Duration| d.as_millis() as u64;
+    let silent = |h: &Heard, last: Option<Instant>| Silent {
+        axis: h.axis,
+        silent_ms: ms(ago(last, h.since)),
+        heartbeat_ms: h.heartbeat.map(|t| ms(ago(Some(t), h.since))),
+    };
+    let no_heartbeat: Vec<Silent> = heard
+        .iter()
+        .filter(|h| ago(h.heartbeat, h.since) > limits.heartbeat)
+        .map(|h| silent(h, h.heartbeat))
+        .collect();
+    if !no_heartbeat.is_empty() {
+        return Some(NodeFault::HeartbeatLost {
+            axes: no_heartbeat,
+            allowed_ms: ms(limits.heartbeat),
+        });
+    }
+    let allowed = limits.estimates?;
+    let no_estimates: Vec<Silent> = heard
+        .iter()
+        .filter(|h| ago(h.estimate, h.since) >= allowed)
+        .map(|h| silent(h, h.estimate))
+        .collect();
+    (!no_estimates.is_empty()).then(|| NodeFault::EstimatesLost {
+        axes: no_estimates,
+        allowed_ms: ms(allowed),
+    })
+}
+
 /// The host's view of one axis.
 #[derive(Debug, Clone)]
 pub struct NodeMonitor {
     pub axis: Axis,
-    /// Silence longer than this is a lost heartbeat (missed heartbeats × heartbeat period).
-    heartbeat_timeout: Duration,
     /// When monitoring began: the heartbeat deadline counts from here until one arrives.
     since: Instant,
     last_heartbeat: Option<(Heartbeat, Instant)>,
@@ -76,10 +158,9 @@ pub struct NodeMonitor {
 }
 
 impl NodeMonitor {
-    pub fn new(axis: Axis, heartbeat_timeout: Duration, now: Instant) -> Self {
+    pub fn new(axis: Axis, now: Instant) -> Self {
         Self {
             axis,
-            heartbeat_timeout,
             since: now,
             last_heartbeat: None,
             estimate: None,
@@ -148,18 +229,14 @@ impl NodeMonitor {
         Ok(())
     }
 
-    /// The heartbeat deadline: a fault once the axis has been silent longer than allowed.
-    pub fn check(&self, now: Instant) -> Result<(), NodeFault> {
-        let last = self.last_heartbeat.map_or(self.since, |(_, at)| at);
-        let silent = now.saturating_duration_since(last);
-        if silent > self.heartbeat_timeout {
-            return Err(NodeFault::HeartbeatLost {
-                axis: self.axis,
-                silent_ms: silent.as_millis() as u64,
-                allowed_ms: self.heartbeat_timeout.as_millis() as u64,
-            });
+    /// When this axis was last heard from, for [`silence`].
+    pub fn heard(&self) -> Heard {
+        Heard {
+            axis: self.axis,
+            since: self.since,
+            heartbeat: self.last_heartbeat.map(|(_, at)| at),
+            estimate: self.estimate.map(|e| e.received_at),
         }
-        Ok(())
     }
 
     /// Whether the last heartbeat says closed-loop control without an error (start-up's goal).
@@ -198,7 +275,28 @@ mod tests {
     }
 
     fn monitor(t0: Instant) -> NodeMonitor {
-        NodeMonitor::new(AXIS, Duration::from_millis(300), t0)
+        NodeMonitor::new(AXIS, t0)
+    }
+
+    const LEFT: Axis = Axis {
+        node: 0,
+        wheel: Wheel::Left,
+    };
+
+    const LIMITS: SilenceLimits = SilenceLimits {
+        heartbeat: Duration::from_millis(300),
+        estimates: Some(Duration::from_millis(100)),
+    };
+
+    fn ms(n: u64) -> Duration {
+        Duration::from_millis(n)
+    }
+
+    fn estimate(pos: f32) -> Message {
+        Message::EncoderEstimates {
+            pos_turns: pos,
+            vel_turns_s: 0.0,
+        }
     }
 
     #[test]
@@ -207,26 +305,88 @@ mod tests {
         let mut m = monitor(t0);
         let ok = heartbeat(0, AxisState::CLOSED_LOOP_CONTROL);
         m.on_message(&ok, t0, true).unwrap();
-        assert!(m.check(t0 + Duration::from_millis(300)).is_ok());
-        let fault = m.check(t0 + Duration::from_millis(301)).unwrap_err();
+        let limits = SilenceLimits {
+            estimates: None,
+            ..LIMITS
+        };
+        assert_eq!(silence(&[m.heard()], limits, t0 + ms(300)), None);
+        let fault = silence(&[m.heard()], limits, t0 + ms(301)).unwrap();
         assert_eq!(fault.kind(), ErrorKind::Timeout);
-        assert!(
-            fault
-                .to_string()
-                .starts_with("node 1 (right wheel): heartbeat lost")
+        assert_eq!(
+            fault.to_string(),
+            "heartbeat lost on node 1 (right wheel) for 301 ms (300 ms allowed)"
         );
         // A heartbeat in time resets the deadline.
-        m.on_message(&ok, t0 + Duration::from_millis(250), true)
-            .unwrap();
-        assert!(m.check(t0 + Duration::from_millis(500)).is_ok());
+        m.on_message(&ok, t0 + ms(250), true).unwrap();
+        assert_eq!(silence(&[m.heard()], limits, t0 + ms(500)), None);
     }
 
     #[test]
     fn a_node_never_heard_times_out_from_when_monitoring_began() {
         let t0 = Instant::now();
         let m = monitor(t0);
-        assert!(m.check(t0 + Duration::from_millis(200)).is_ok());
-        assert!(m.check(t0 + Duration::from_millis(400)).is_err());
+        assert_eq!(silence(&[m.heard()], LIMITS, t0 + ms(50)), None);
+        assert!(matches!(
+            silence(&[m.heard()], LIMITS, t0 + ms(400)),
+            Some(NodeFault::HeartbeatLost { .. })
+        ));
+    }
+
+    /// Issue 14 (14): the CAN cause named only one node. Both axes silent at the same check are
+    /// both named, in one fault.
+    #[test]
+    fn every_axis_past_its_deadline_is_named_in_one_fault() {
+        let t0 = Instant::now();
+        let ok = heartbeat(0, AxisState::CLOSED_LOOP_CONTROL);
+        let mut left = NodeMonitor::new(LEFT, t0);
+        let mut right = monitor(t0);
+        left.on_message(&ok, t0, true).unwrap();
+        right.on_message(&ok, t0 + ms(20), true).unwrap();
+        let fault = silence(&[left.heard(), right.heard()], LIMITS, t0 + ms(330)).unwrap();
+        assert_eq!(
+            fault.to_string(),
+            "heartbeat lost on node 0 (left wheel) for 330 ms and node 1 (right wheel) for 310 ms \
+             (300 ms allowed)"
+        );
+    }
+
+    /// Issue 14 (14): a drive that went silent was reported as "no counter sample for 151 ms".
+    /// With cyclic estimates the silent axis is named as soon as its estimates are overdue — long
+    /// before its heartbeat deadline — and the healthy one is not.
+    #[test]
+    fn overdue_estimates_name_the_silent_axis_before_its_heartbeat_deadline() {
+        let t0 = Instant::now();
+        let ok = heartbeat(0, AxisState::CLOSED_LOOP_CONTROL);
+        let mut left = NodeMonitor::new(LEFT, t0);
+        let mut right = monitor(t0);
+        for m in [&mut left, &mut right] {
+            m.on_message(&ok, t0, true).unwrap();
+            m.on_message(&estimate(1.0), t0, true).unwrap();
+        }
+        // The left axis goes on; the right one sends nothing after t0.
+        for t in (10..=100).step_by(10) {
+            left.on_message(&estimate(1.0), t0 + ms(t), true).unwrap();
+        }
+        assert_eq!(
+            silence(&[left.heard(), right.heard()], LIMITS, t0 + ms(99)),
+            None
+        );
+        let fault = silence(&[left.heard(), right.heard()], LIMITS, t0 + ms(100)).unwrap();
+        assert_eq!(fault.kind(), ErrorKind::Timeout);
+        assert_eq!(
+            fault.to_string(),
+            "encoder estimates lost on node 1 (right wheel) for 100 ms, last heartbeat 100 ms ago \
+             (100 ms allowed)"
+        );
+        // Requested estimates have no such deadline.
+        let requested = SilenceLimits {
+            estimates: None,
+            ..LIMITS
+        };
+        assert_eq!(
+            silence(&[left.heard(), right.heard()], requested, t0 + ms(200)),
+            None
+        );
     }
 
     #[test]

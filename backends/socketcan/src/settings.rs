@@ -92,6 +92,18 @@ impl OdriveSettings {
         Duration::from_millis(self.heartbeat_period_ms * u64::from(self.heartbeat_misses))
     }
 
+    /// How long each axis may be silent before both are stopped, naming it. `estimates_due`:
+    /// how long cyclic estimates may be overdue — the caller passes the time one counter read
+    /// before the samples would go stale (`watchdog` bound − one sample period), so a silent
+    /// drive is named by this backend before the watchdog could only say "no counter sample".
+    /// Requested estimates have no such deadline: each read waits `request_timeout_ms`.
+    pub fn silence_limits(&self, estimates_due: Duration) -> crate::node::SilenceLimits {
+        crate::node::SilenceLimits {
+            heartbeat: self.heartbeat_timeout(),
+            estimates: (self.encoder_estimates == EstimateSource::Cyclic).then_some(estimates_due),
+        }
+    }
+
     pub fn keepalive(&self) -> Duration {
         Duration::from_millis(self.keepalive_ms)
     }

@@ -15,7 +15,7 @@ use tokio::sync::{broadcast, mpsc, oneshot, watch};
 use tokio::task::JoinHandle;
 
 enum Request {
-    Event(ModeEvent, oneshot::Sender<Result<(), ModeRefused>>),
+    Event(ModeEvent, oneshot::Sender<Result<(), ModeRequestError>>),
 }
 
 #[derive(Debug, Clone)]
@@ -29,6 +29,10 @@ pub struct ModeHandle {
 pub enum ModeRequestError {
     #[error(transparent)]
     Refused(#[from] ModeRefused),
+    /// "At home" cannot be honoured on this robot: no range finder can fix its pose
+    /// ([`RelocaliserHandle::unavailable`]).
+    #[error("the home fix is unavailable: {0}")]
+    FixUnavailable(String),
     #[error("the mode actor is not running")]
     Stopped,
 }
@@ -48,7 +52,7 @@ impl ModeHandle {
             .send(Request::Event(event, reply))
             .await
             .map_err(|_| ModeRequestError::Stopped)?;
-        Ok(rx.await.map_err(|_| ModeRequestError::Stopped)??)
+        rx.await.map_err(|_| ModeRequestError::Stopped)?
     }
 
     /// "At home now": re-localise (the result arrives as a mode change).
@@ -130,6 +134,17 @@ pub fn spawn_modes(wiring: ModeParts) -> (ModeHandle, JoinHandle<()>) {
                     None => break,
                 },
             };
+            // From the API or a joystick button alike: refused before the machine would start
+            // a fix that cannot be made (and leave the robot lost by its failure).
+            if event == ModeEvent::AtHome
+                && let Some(reason) = relocaliser.unavailable()
+            {
+                tracing::warn!(%reason, "\"at home\" refused");
+                if let Some(reply) = reply {
+                    let _ = reply.send(Err(ModeRequestError::FixUnavailable(reason.to_string())));
+                }
+                continue;
+            }
             let result = machine.on(event);
             match &result {
                 Ok(actions) => {
@@ -150,7 +165,7 @@ pub fn spawn_modes(wiring: ModeParts) -> (ModeHandle, JoinHandle<()>) {
                 }
             });
             if let Some(reply) = reply {
-                let _ = reply.send(result.map(|_| ()));
+                let _ = reply.send(result.map(|_| ()).map_err(Into::into));
             }
         }
         motion.stop_manual();

@@ -35,6 +35,11 @@ pub struct RelocaliserConfig {
     pub read_timeout: Duration,
     pub settle: Duration,
     pub max_range_mm: f64,
+    /// Why no fix from these range finders can be trusted, if so: none are configured, or they
+    /// are the simulator's on a robot whose motors do not move the simulated world (its ranges
+    /// would always "fix" the pose to the simulated home). Then every request is refused with
+    /// this reason, without turning or taking a range: nothing is faked.
+    pub unavailable: Option<String>,
 }
 
 /// A fix that was applied.
@@ -55,6 +60,8 @@ pub enum FixError {
     NotAtRest,
     #[error("no range finders are configured")]
     NoRangeFinders,
+    #[error("the home fix is unavailable: {0}")]
+    Unavailable(String),
     /// The motion error as text: `FixError` is serialised for the status stream and
     /// `MotionError` has no serialised form.
     #[error("turning to a view failed: {0}")]
@@ -92,12 +99,23 @@ type Reply = oneshot::Sender<Result<FixReport, FixError>>;
 pub struct RelocaliserHandle {
     requests: mpsc::Sender<(Prior, Reply)>,
     events: broadcast::Sender<FixEvent>,
+    unavailable: Option<String>,
 }
 
 impl RelocaliserHandle {
+    /// Why this robot cannot fix its pose at home, if it cannot
+    /// ([`RelocaliserConfig::unavailable`]).
+    pub fn unavailable(&self) -> Option<&str> {
+        self.unavailable.as_deref()
+    }
+
     /// Takes ranges and fixes the pose, checked against `prior`. Dropping the future does not
-    /// stop a fix under way.
+    /// stop a fix under way. Refused at once, with no fix event (so nobody is made lost by
+    /// it), when the fix is [unavailable](RelocaliserHandle::unavailable).
     pub async fn relocalise(&self, prior: Prior) -> Result<FixReport, FixError> {
+        if let Some(reason) = &self.unavailable {
+            return Err(FixError::Unavailable(reason.clone()));
+        }
         let (reply, rx) = oneshot::channel();
         self.requests
             .send((prior, reply))
@@ -118,6 +136,7 @@ pub fn spawn_relocaliser(
 ) -> (RelocaliserHandle, JoinHandle<()>) {
     let (request_tx, mut requests) = mpsc::channel::<(Prior, Reply)>(4);
     let (events, _) = broadcast::channel(16);
+    let unavailable = config.unavailable.clone();
     let publish = events.clone();
     let task = tokio::spawn(async move {
         while let Some((prior, reply)) = requests.recv().await {
@@ -142,6 +161,7 @@ pub fn spawn_relocaliser(
         RelocaliserHandle {
             requests: request_tx,
             events,
+            unavailable,
         },
         task,
     )

@@ -18,6 +18,7 @@ pub async fn report(started: Started, outcome: Outcome) -> ExitCode {
         robot,
         expected,
         api,
+        closing,
         ..
     } = started;
     let Outcome {
@@ -28,6 +29,9 @@ pub async fn report(started: Started, outcome: Outcome) -> ExitCode {
     // Read before the shutdown, whose own stop is not a fault of the run.
     let fault = robot.watchdog.safety().fault().cloned();
     let shutdown = robot.shutdown().await;
+    // The devices are dropped now; their backends' last frames (ODrive axes idle) go out
+    // before the process can exit.
+    let closed = closing.finish().await;
     say!(
         "motors {}",
         if shutdown.motors_stopped {
@@ -36,6 +40,9 @@ pub async fn report(started: Started, outcome: Outcome) -> ExitCode {
             "NOT confirmed stopped"
         }
     );
+    if !closed {
+        say!("a backend did not confirm it closed (see the log)");
+    }
     say!("timing: {}", shutdown.timing.summary());
     if let Some(api) = api {
         let _ = api.stop.send(());

@@ -2,7 +2,7 @@
 
 use super::signals::ShutdownSignals;
 use crate::cli::Exit;
-use bedside::backends::FailureKind;
+use bedside::backends::{Closing, FailureKind};
 use bedside::supervisor::StartError;
 use bedside::{BedsideSettings, Robot, api};
 use bedside_mission::{MissionEvent, MissionId, MissionRecord, QueueState};
@@ -27,6 +27,8 @@ pub struct Started {
     pub known: Vec<MissionRecord>,
     /// The API server, with `--serve`.
     pub api: Option<ApiServer>,
+    /// Awaited after the robot's shutdown: the backends' last frames (axes idle) go out.
+    pub closing: Closing,
 }
 
 /// The API served in a task, and the way to stop it.
@@ -69,9 +71,11 @@ pub async fn start(
         }
     };
     let sim = opened.sim;
+    let closing = opened.closing;
     let robot = match Robot::start(config, opened.devices).await {
         Ok(robot) => robot,
         Err(e) => {
+            closing.finish().await;
             eprintln!("the robot did not start: {e}");
             // Devices that opened but deliver no counter sample are hardware not there.
             let exit = match e {
@@ -92,6 +96,7 @@ pub async fn start(
             Err(message) => {
                 eprintln!("{message}");
                 robot.shutdown().await;
+                closing.finish().await;
                 return Err(Exit::Failed.into());
             }
         }
@@ -106,6 +111,7 @@ pub async fn start(
         expected,
         known,
         api,
+        closing,
     })
 }
 
@@ -152,6 +158,9 @@ fn print_banner(config: &BedsideSettings, robot: &Robot, known: &[MissionRecord]
         None => say!(
             "missions kept in memory only (set missions.database to keep them across a restart)"
         ),
+    }
+    if let Some(reason) = bedside::backends::home_fix_unavailable(config) {
+        say!("home fix unavailable: {reason}; a home mission only drives home");
     }
     if let QueueState::Paused { reason } = robot.missions.state() {
         say!("queue paused: {reason}");
