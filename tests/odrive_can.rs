@@ -563,3 +563,83 @@ async fn frames_on_the_bus_decode_with_the_vendor_dbc_to_the_intended_values() {
         max_vel[1]
     );
 }
+
+/// Issue 14 (15, 17, 18), end to end through the binary: `bedside run` on the ODrive profile
+/// against the emulator, an axis error injected mid-drive. The run exits 3 (a fault, not 1 or
+/// 2); its table lists both startup missions, the home mission as never started; and — what
+/// the book promised and only `Estop` had been seen — after the `Estop` the last frame to each
+/// axis is `Set_Axis_Requested_State(IDLE)`, sent before the process exited.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_run_ended_by_an_axis_error_exits_3_and_leaves_both_axes_idle() {
+    let Some(vcan) = bus() else { return };
+    let profile = concat!(env!("CARGO_MANIFEST_DIR"), "/config/odrive-can.toml");
+    let mut config = BedsideSettings::load(&[profile.into()]).expect("the profile loads");
+    if let Some(o) = config.odrive.as_mut() {
+        o.interface = vcan.name().to_string();
+    }
+    let emulator = bedside::emulate::start(&config, &args(vcan.name(), [0, 1])).unwrap();
+    let log = tempfile::NamedTempFile::new().unwrap();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_bedside"))
+        .args(["run", "--config", profile, "--can-log"])
+        .arg(log.path())
+        .env("BEDSIDE__ODRIVE__INTERFACE", vcan.name())
+        // The emulated guest's scheduling (see `can_config`).
+        .env("BEDSIDE__WATCHDOG__STALE_AFTER_PERIODS", "6")
+        .env(
+            "BEDSIDE__ODRIVE__HEARTBEAT_MISSES",
+            HEARTBEAT_MISSES.to_string(),
+        )
+        .env_remove("RUST_LOG")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("bedside starts");
+    let mut status = emulator.subscribe();
+    let moved = tokio::time::timeout(Duration::from_secs(30), status.wait_for(moving)).await;
+    if !matches!(moved, Ok(Ok(_))) {
+        let _ = child.kill();
+        panic!("the robot never drove: {:?}", emulator.status());
+    }
+    emulator
+        .inject(Injection::AxisError {
+            node: 1,
+            error: 0x40,
+        })
+        .await;
+    let out = tokio::task::spawn_blocking(move || child.wait_with_output())
+        .await
+        .unwrap()
+        .expect("bedside exits");
+    let all = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(out.status.code(), Some(3), "{all}");
+    assert!(all.contains("home fix unavailable"), "{all}");
+    assert!(all.contains("node 1 (right wheel): axis error"), "{all}");
+    assert!(all.contains("#2   home"), "{all}");
+    assert!(
+        all.contains("not started: still queued when the run ended"),
+        "{all}"
+    );
+    let text = std::fs::read_to_string(log.path()).unwrap();
+    for node in [0, 1] {
+        let to_node: Vec<Message> = text
+            .lines()
+            .filter_map(parse_line)
+            .filter_map(|l| l.frame.decode().ok())
+            .filter(|(n, m)| *n == node && matches!(m, Message::Estop | Message::SetAxisState(_)))
+            .map(|(_, m)| m)
+            .collect();
+        let estop = to_node
+            .iter()
+            .position(|m| *m == Message::Estop)
+            .unwrap_or_else(|| panic!("no Estop to node {node}: {to_node:?}"));
+        assert_eq!(
+            to_node[estop..].last(),
+            Some(&Message::SetAxisState(AxisState::IDLE)),
+            "node {node}: {to_node:?}"
+        );
+    }
+}

@@ -21,8 +21,17 @@ pub struct OdriveSettings {
     /// Heartbeats missed in a row before the host stops both motors.
     pub heartbeat_misses: u32,
     /// The host sends every axis a setpoint at least this often, even when unchanged, so the
-    /// drives' own watchdog can be enabled; at most 100 ms.
+    /// drives' own watchdog can be enabled; at most 100 ms. A target, not a hard bound: the bus
+    /// task keeps it on a host that runs it on time, and a host that stalls (a loaded or
+    /// emulated CPU) stretches a gap by the stall.
     pub keepalive_ms: u64,
+    /// The drives' own watchdog timeout (`axis.config.watchdog_timeout`, in ms), when
+    /// `enable_watchdog` is set on them: the stop that still works when the host is dead. Stated
+    /// here so that it is checked against the keepalive: at least
+    /// [`WATCHDOG_KEEPALIVES`] keepalive periods (a host stall of a few periods must not disarm
+    /// the axes mid-mission), at most 1000 ms (a dead host must not leave them driving longer).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drive_watchdog_timeout_ms: Option<u64>,
     /// Longest start-up may take for both axes to report closed-loop control.
     pub startup_timeout_ms: u64,
     /// Whether the drives send `Get_Encoder_Estimates` by themselves or are asked by RTR.
@@ -32,6 +41,14 @@ pub struct OdriveSettings {
     pub left: AxisSettings,
     pub right: AxisSettings,
 }
+
+/// The least drive watchdog timeout, in keepalive periods: twice the widest gap seen on an
+/// emulated guest (92 ms at a 50 ms keepalive), so only a host stalled for about three periods
+/// lets the drives disarm themselves.
+pub const WATCHDOG_KEEPALIVES: u64 = 4;
+
+/// The longest drive watchdog timeout accepted: how long drives may go on after the host died.
+const WATCHDOG_MAX_MS: u64 = 1000;
 
 /// Where encoder estimates come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -64,6 +81,7 @@ impl Default for OdriveSettings {
             heartbeat_period_ms: 100,
             heartbeat_misses: 3,
             keepalive_ms: 50,
+            drive_watchdog_timeout_ms: None,
             startup_timeout_ms: 3000,
             encoder_estimates: EstimateSource::Cyclic,
             request_timeout_ms: 20,
@@ -150,6 +168,20 @@ impl OdriveSettings {
                 "5 to 100 milliseconds (the drives' watchdog needs a message at least every 100 ms)",
             );
         }
+        if let Some(timeout) = self.drive_watchdog_timeout_ms {
+            let least = WATCHDOG_KEEPALIVES * self.keepalive_ms;
+            if !(least..=WATCHDOG_MAX_MS).contains(&timeout) {
+                c.invalid(
+                    "odrive.drive_watchdog_timeout_ms",
+                    timeout,
+                    format!(
+                        "{least} to {WATCHDOG_MAX_MS} milliseconds: at least {WATCHDOG_KEEPALIVES} keepalive periods \
+                         (odrive.keepalive_ms = {}), so a short host stall does not disarm the drives",
+                        self.keepalive_ms
+                    ),
+                );
+            }
+        }
         if !(100..=60_000).contains(&self.startup_timeout_ms) {
             c.invalid(
                 "odrive.startup_timeout_ms",
@@ -219,5 +251,34 @@ mod tests {
                 "odrive.right.node_id"
             ]
         );
+    }
+
+    /// Issue 14 (18): the drives' own watchdog must be a safe multiple of the keepalive — not
+    /// so short that a host stall of a period or two disarms them, not so long that a dead host
+    /// leaves them driving.
+    #[test]
+    fn the_drive_watchdog_is_checked_against_the_keepalive() {
+        let check = |timeout| {
+            let settings = OdriveSettings {
+                drive_watchdog_timeout_ms: Some(timeout),
+                ..OdriveSettings::default()
+            };
+            let mut c = Checker::new();
+            settings.check(&mut c);
+            c.issues()
+                .iter()
+                .map(|i| format!("{} {}", i.key, i.allowed))
+                .collect::<Vec<_>>()
+        };
+        assert!(check(200).is_empty(), "{:?}", check(200));
+        assert!(check(1000).is_empty());
+        let short = check(100);
+        assert_eq!(short.len(), 1, "{short:?}");
+        assert!(
+            short[0].starts_with("odrive.drive_watchdog_timeout_ms 200 to 1000 milliseconds"),
+            "{short:?}"
+        );
+        assert!(short[0].contains("odrive.keepalive_ms = 50"), "{short:?}");
+        assert_eq!(check(1500).len(), 1);
     }
 }
