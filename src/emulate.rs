@@ -15,7 +15,6 @@ use bedside_socketcan::link::Link;
 use clap::{Args, Subcommand};
 use std::io::BufRead;
 use std::path::PathBuf;
-use std::process::ExitCode;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -47,34 +46,49 @@ pub struct OdriveArgs {
     pub rtr_only: bool,
 }
 
+/// Why the emulator did not run, by kind: the command line maps each to its exit code.
+#[derive(Debug, thiserror::Error)]
+pub enum EmulateError {
+    /// The configuration or the arguments cannot work as given.
+    #[error("{0}")]
+    Config(String),
+    /// The CAN interface cannot be opened (it does not exist or is down).
+    #[error("{0}")]
+    Unavailable(String),
+    /// Anything else: a log file that cannot be created, the runtime, the emulator's task.
+    #[error("{0}")]
+    Failed(String),
+}
+
 /// Builds the emulator from a configuration: its `[odrive]` gearing and directions (the
 /// defaults when it has none), its simulator section for the physics, `args.nodes` as node ids.
 /// Must be called inside a tokio runtime.
-pub fn start(config: &BedsideSettings, args: &OdriveArgs) -> Result<Emulator, String> {
+pub fn start(config: &BedsideSettings, args: &OdriveArgs) -> Result<Emulator, EmulateError> {
     let nodes = match args.nodes.as_slice() {
         [left, right] if left != right && *left <= 63 && *right <= 63 => {
             WheelPair::new(*left, *right)
         }
         other => {
-            return Err(format!(
+            return Err(EmulateError::Config(format!(
                 "--nodes {other:?}: expected two different node ids from 0 to 63, left first"
-            ));
+            )));
         }
     };
-    let sim = config
-        .sim
-        .as_ref()
-        .ok_or("the configuration has no [sim] section for the emulator's physics")?;
+    let sim = config.sim.as_ref().ok_or_else(|| {
+        EmulateError::Config(
+            "the configuration has no [sim] section for the emulator's physics".into(),
+        )
+    })?;
     let odrive = config.odrive.clone().unwrap_or_default();
     let log = match &args.can_log {
-        Some(path) => Some(Arc::new(
-            CanLog::create(path, &args.iface)
-                .map_err(|e| format!("cannot create {}: {e}", path.display()))?,
-        )),
+        Some(path) => Some(Arc::new(CanLog::create(path, &args.iface).map_err(
+            |e| EmulateError::Failed(format!("cannot create {}: {e}", path.display())),
+        )?)),
         None => None,
     };
-    let link = Link::open(&args.iface, log)
-        .map_err(|e| format!("cannot open CAN interface `{}`: {e}", args.iface))?;
+    let link = Link::open(&args.iface, log).map_err(|e| {
+        EmulateError::Unavailable(format!("cannot open CAN interface `{}`: {e}", args.iface))
+    })?;
     let start = sim.start.map_or_else(|| start_pose(config), |p| p.pose());
     let world = SimWorld::new(sim, &config.platform, &config.room, start);
     let emulator_config = EmulatorConfig {
@@ -87,34 +101,17 @@ pub fn start(config: &BedsideSettings, args: &OdriveArgs) -> Result<Emulator, St
     Ok(Emulator::start(link, emulator_config, world))
 }
 
-/// Runs the emulator until Ctrl-C or SIGTERM, taking injections from standard input.
-pub fn main(command: EmulateCommand) -> ExitCode {
+/// Runs the emulator until Ctrl-C, taking injections from standard input.
+pub fn run(command: EmulateCommand) -> Result<(), EmulateError> {
     let EmulateCommand::Odrive(args) = command;
-    let config = match BedsideSettings::load(args.config.as_slice()) {
-        Ok(config) => config,
-        Err(e) => {
-            eprintln!("{e}");
-            return ExitCode::from(2);
-        }
-    };
-    let runtime = match tokio::runtime::Builder::new_multi_thread()
+    let config = BedsideSettings::load(args.config.as_slice())
+        .map_err(|e| EmulateError::Config(e.to_string()))?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
-    {
-        Ok(runtime) => runtime,
-        Err(e) => {
-            eprintln!("cannot start the async runtime: {e}");
-            return ExitCode::from(1);
-        }
-    };
+        .map_err(|e| EmulateError::Failed(format!("cannot start the async runtime: {e}")))?;
     runtime.block_on(async move {
-        let mut emulator = match start(&config, &args) {
-            Ok(emulator) => emulator,
-            Err(e) => {
-                eprintln!("{e}");
-                return ExitCode::from(2);
-            }
-        };
+        let mut emulator = start(&config, &args)?;
         eprintln!(
             "emulating ODrive nodes {:?} on {}; type `heartbeat-stop N`, `axis-error N CODE`, `silence N` or `resume N`",
             args.nodes, args.iface
@@ -131,10 +128,9 @@ pub fn main(command: EmulateCommand) -> ExitCode {
         let mut stdin_open = true;
         loop {
             tokio::select! {
-                _ = tokio::signal::ctrl_c() => return ExitCode::SUCCESS,
+                _ = tokio::signal::ctrl_c() => return Ok(()),
                 () = emulator.join() => {
-                    eprintln!("the emulator stopped");
-                    return ExitCode::from(1);
+                    return Err(EmulateError::Failed("the emulator stopped".into()));
                 }
                 line = lines.recv(), if stdin_open => match line {
                     Some(line) if line.trim().is_empty() => {}

@@ -33,7 +33,7 @@ fn main() -> ExitCode {
         Command::Bench { command } => cli::bench::main(command),
         Command::Calibrate { command } => cli::calibrate::main(command),
         Command::Joystick { command } => cli::joystick::main(command),
-        Command::Emulate { drive } => bedside::emulate::main(drive),
+        Command::Emulate { drive } => cli::emulate(drive),
         Command::Config { command } => cli::config::main(command),
     }
 }

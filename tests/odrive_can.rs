@@ -583,8 +583,9 @@ async fn a_run_ended_by_an_axis_error_exits_3_and_leaves_both_axes_idle() {
         .args(["run", "--config", profile, "--can-log"])
         .arg(log.path())
         .env("BEDSIDE__ODRIVE__INTERFACE", vcan.name())
-        // The emulated guest's scheduling (see `can_config`).
-        .env("BEDSIDE__WATCHDOG__STALE_AFTER_PERIODS", "6")
+        // The emulated guest's scheduling (see `can_config`): a debug build of the whole
+        // binary there was seen stalling 265 ms, so more room than the in-process tests need.
+        .env("BEDSIDE__WATCHDOG__STALE_AFTER_PERIODS", "10")
         .env(
             "BEDSIDE__ODRIVE__HEARTBEAT_MISSES",
             HEARTBEAT_MISSES.to_string(),

@@ -93,3 +93,15 @@ fn the_emulator_refuses_bad_node_lists() {
         text(&out)
     );
 }
+
+/// The emulator exits by kind too: a missing interface is hardware unavailable (69).
+#[test]
+fn the_emulator_on_a_missing_interface_exits_69() {
+    let out = bedside(&["emulate", "odrive", "--iface", "nocan7"]);
+    assert_eq!(out.status.code(), Some(69), "{}", text(&out));
+    assert!(
+        text(&out).contains("cannot open CAN interface `nocan7`"),
+        "{}",
+        text(&out)
+    );
+}

@@ -188,6 +188,23 @@ Exit codes:
 pub const EXIT_FAILED: u8 = Exit::Failed.code();
 pub const EXIT_CONFIG: u8 = Exit::Config.code();
 
+/// `bedside emulate`: runs the drive emulator; its failures exit by kind like `run`'s.
+pub fn emulate(command: bedside::emulate::EmulateCommand) -> ExitCode {
+    use bedside::emulate::EmulateError;
+    match bedside::emulate::run(command) {
+        Ok(()) => Exit::Success.into(),
+        Err(e) => {
+            eprintln!("{e}");
+            match e {
+                EmulateError::Config(_) => Exit::Config,
+                EmulateError::Unavailable(_) => Exit::Unavailable,
+                EmulateError::Failed(_) => Exit::Failed,
+            }
+            .into()
+        }
+    }
+}
+
 /// Prints a configuration error and exits with [`Exit::Config`].
 pub fn config_error(e: &bedside::ConfigError) -> ExitCode {
     eprintln!("{e}");

@@ -68,6 +68,9 @@ impl Latched {
 struct Status {
     estimates: WheelPair<Option<crate::node::Estimate>>,
     heard: WheelPair<Heard>,
+    /// When the bus task last ran its own silence check: a read trusts what it sees of the
+    /// axes only while the bus task is running on time (see [`OdriveCounters::reading`]).
+    checked_at: Instant,
     fault: Option<Latched>,
 }
 
@@ -169,6 +172,7 @@ pub async fn open_on<T: Transport>(
     let (status_tx, status_rx) = watch::channel(Status {
         estimates: WheelPair::new(nodes.left.estimate(), nodes.right.estimate()),
         heard: WheelPair::new(nodes.left.heard(), nodes.right.heard()),
+        checked_at: now,
         fault: None,
     });
     let (request_tx, request_rx) = mpsc::channel(8);
@@ -194,6 +198,7 @@ pub async fn open_on<T: Transport>(
             source: settings.encoder_estimates,
             request_timeout: Duration::from_millis(settings.request_timeout_ms),
             limits,
+            keepalive: settings.keepalive(),
         },
         motors: OdriveMotors {
             requests: request_tx,
@@ -448,6 +453,7 @@ impl<T: Transport> Bus<T> {
         {
             self.trip(f.kind(), f.to_string()).await;
         }
+        self.status.send_modify(|s| s.checked_at = now);
         // Keepalive: an axis not addressed for half a period gets its setpoint again.
         let due = Wheel::BOTH
             .iter()
@@ -520,14 +526,25 @@ pub struct OdriveCounters {
     source: EstimateSource,
     request_timeout: Duration,
     limits: SilenceLimits,
+    /// The bus task checks twice per keepalive period.
+    keepalive: Duration,
 }
 
 impl OdriveCounters {
+    /// The latest pair of estimates as a reading, or why there is none: the latched fault, or
+    /// an axis silent past its deadline. Silence is judged here only while the bus task is
+    /// running on time (it checked within the last keepalive period): then the frames have
+    /// been read as they came, and an old estimate means a silent axis. When the host itself
+    /// stalled, every axis looks silent until the bus task has read the frames queued in the
+    /// socket; the bus task's own check, which reads them first, decides then.
     fn reading(&self, status: &Status, now: Instant) -> HalResult<CounterReading> {
         if let Some(fault) = &status.fault {
             return Err(fault.hal(DeviceRole::Counters));
         }
-        if let Some(f) = silence(&[status.heard.left, status.heard.right], self.limits, now) {
+        let bus_on_time = now.saturating_duration_since(status.checked_at) <= self.keepalive;
+        if let Some(f) = silence(&[status.heard.left, status.heard.right], self.limits, now)
+            .filter(|_| bus_on_time)
+        {
             // The cause is known now: the bus task stops both axes without waiting for its
             // next check (if its inbox is full it is busy with requests and checks soon).
             let latched = Latched {
