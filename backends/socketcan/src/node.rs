@@ -105,44 +105,59 @@ pub struct Heard {
 pub struct SilenceLimits {
     /// Without a heartbeat (missed heartbeats × heartbeat period).
     pub heartbeat: Duration,
+    /// The drives' heartbeat period.
+    pub heartbeat_period: Duration,
     /// Without an encoder estimate, when the drives send them by themselves; `None` when they
     /// are asked for (each read then has its own timeout).
     pub estimates: Option<Duration>,
 }
 
-/// The silence fault at `now`, naming every axis past a deadline, or `None`. A lost heartbeat is
-/// the stronger statement (nothing at all comes from the axis) and is reported over lost
-/// estimates; an estimate older than the limit counts (`>=`) so that a read exactly at the
-/// limit already names the cause.
+/// The silence fault at `now`, or `None`. A lost heartbeat is the stronger statement (nothing
+/// at all comes from the axis) and is reported over lost estimates; an estimate older than the
+/// limit counts (`>=`) so that a read exactly at the limit already names the cause.
+///
+/// Every silent axis is named, not only the first past its deadline: two drives' messages are
+/// not in step (heartbeats up to a period apart), so when a bus goes quiet one axis reaches its
+/// deadline first. An axis is named along with it once it has been silent for half the limit —
+/// or, for heartbeats, one and a half heartbeat periods if that is longer — which an axis that
+/// is still talking never is (up to the limit itself, so with a single allowed heartbeat only
+/// axes past the deadline are named).
 pub fn silence(heard: &[Heard], limits: SilenceLimits, now: Instant) -> Option<NodeFault> {
+    let ms = |d: Duration| d.as_millis() as u64;
     let ago = |t: Option<Instant>, since: Instant| {
         now.saturating_duration_since(t.unwrap_or(since).max(since))
     };
-    let ms = |d: Duration| d.as_millis() as u64;
     let silent = |h: &Heard, last: Option<Instant>| Silent {
         axis: h.axis,
         silent_ms: ms(ago(last, h.since)),
         heartbeat_ms: h.heartbeat.map(|t| ms(ago(Some(t), h.since))),
     };
-    let no_heartbeat: Vec<Silent> = heard
-        .iter()
-        .filter(|h| ago(h.heartbeat, h.since) > limits.heartbeat)
-        .map(|h| silent(h, h.heartbeat))
-        .collect();
-    if !no_heartbeat.is_empty() {
+    // The axes silent past `along`, if any is past `limit` (`inclusive`: `>=` rather than `>`).
+    let named = |last: fn(&Heard) -> Option<Instant>,
+                 limit: Duration,
+                 along: Duration,
+                 inclusive: bool| {
+        let past = |d: Duration| if inclusive { d >= limit } else { d > limit };
+        let any_past = heard.iter().any(|h| past(ago(last(h), h.since)));
+        let axes: Vec<Silent> = heard
+            .iter()
+            .filter(|h| any_past && (past(ago(last(h), h.since)) || ago(last(h), h.since) >= along))
+            .map(|h| silent(h, last(h)))
+            .collect();
+        (!axes.is_empty()).then_some(axes)
+    };
+    let heartbeat_along = (limits.heartbeat / 2)
+        .max(limits.heartbeat_period * 3 / 2)
+        .min(limits.heartbeat);
+    if let Some(axes) = named(|h| h.heartbeat, limits.heartbeat, heartbeat_along, false) {
         return Some(NodeFault::HeartbeatLost {
-            axes: no_heartbeat,
+            axes,
             allowed_ms: ms(limits.heartbeat),
         });
     }
     let allowed = limits.estimates?;
-    let no_estimates: Vec<Silent> = heard
-        .iter()
-        .filter(|h| ago(h.estimate, h.since) >= allowed)
-        .map(|h| silent(h, h.estimate))
-        .collect();
-    (!no_estimates.is_empty()).then(|| NodeFault::EstimatesLost {
-        axes: no_estimates,
+    named(|h| h.estimate, allowed, allowed / 2, true).map(|axes| NodeFault::EstimatesLost {
+        axes,
         allowed_ms: ms(allowed),
     })
 }
@@ -285,6 +300,7 @@ mod tests {
 
     const LIMITS: SilenceLimits = SilenceLimits {
         heartbeat: Duration::from_millis(300),
+        heartbeat_period: Duration::from_millis(100),
         estimates: Some(Duration::from_millis(100)),
     };
 
@@ -334,6 +350,35 @@ mod tests {
 
     /// Issue 14 (14): the CAN cause named only one node. Both axes silent at the same check are
     /// both named, in one fault.
+    /// A bus gone quiet: the drives' heartbeats were 60 ms apart, so one axis reaches its
+    /// deadline first; the other, silent for 240 ms by then, is named with it. An axis still
+    /// talking (its heartbeat 90 ms old) is not.
+    #[test]
+    fn an_axis_silent_nearly_as_long_is_named_with_the_first() {
+        let t0 = Instant::now();
+        let ok = heartbeat(0, AxisState::CLOSED_LOOP_CONTROL);
+        let limits = SilenceLimits {
+            estimates: None,
+            ..LIMITS
+        };
+        let mut left = NodeMonitor::new(LEFT, t0);
+        let mut right = monitor(t0);
+        left.on_message(&ok, t0, true).unwrap();
+        right.on_message(&ok, t0 + ms(60), true).unwrap();
+        let fault = silence(&[left.heard(), right.heard()], limits, t0 + ms(301)).unwrap();
+        assert_eq!(
+            fault.to_string(),
+            "heartbeat lost on node 0 (left wheel) for 301 ms and node 1 (right wheel) for 241 ms \
+             (300 ms allowed)"
+        );
+        right.on_message(&ok, t0 + ms(211), true).unwrap();
+        let fault = silence(&[left.heard(), right.heard()], limits, t0 + ms(301)).unwrap();
+        assert_eq!(
+            fault.to_string(),
+            "heartbeat lost on node 0 (left wheel) for 301 ms (300 ms allowed)"
+        );
+    }
+
     #[test]
     fn every_axis_past_its_deadline_is_named_in_one_fault() {
         let t0 = Instant::now();

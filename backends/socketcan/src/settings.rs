@@ -118,6 +118,7 @@ impl OdriveSettings {
     pub fn silence_limits(&self, estimates_due: Duration) -> crate::node::SilenceLimits {
         crate::node::SilenceLimits {
             heartbeat: self.heartbeat_timeout(),
+            heartbeat_period: Duration::from_millis(self.heartbeat_period_ms),
             estimates: (self.encoder_estimates == EstimateSource::Cyclic).then_some(estimates_due),
         }
     }
