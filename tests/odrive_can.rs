@@ -593,34 +593,52 @@ async fn a_run_ended_by_an_axis_error_exits_3_and_leaves_both_axes_idle() {
         .stderr(std::process::Stdio::piped())
         .spawn()
         .expect("bedside starts");
-    // As soon as both axes are up: a debug build of the binary on the guest's emulated CPU is
-    // too slow to drive for long (its first cycles were seen 440 ms late) and would stop on
-    // stale samples of its own before long.
-    let mut status = emulator.subscribe();
-    let closed_loop = |s: &EmulatorStatus| {
-        s.axes.left.state == AxisState::CLOSED_LOOP_CONTROL
-            && s.axes.right.state == AxisState::CLOSED_LOOP_CONTROL
-    };
-    let up = tokio::time::timeout(Duration::from_secs(30), status.wait_for(closed_loop)).await;
-    if !matches!(up, Ok(Ok(_))) {
+    // Once the run has started its first mission: the fault comes while it runs, not during
+    // start-up. (A debug build of the binary on the guest's emulated CPU is too slow to drive
+    // for long — its first cycles were seen 440 ms late — and may stop on stale samples of its
+    // own first; the test holds for any fault.)
+    let stdout = child.stdout.take().expect("piped stdout");
+    let (started_tx, started_rx) = std::sync::mpsc::channel();
+    let reader = std::thread::spawn(move || {
+        use std::io::BufRead as _;
+        let mut seen = String::new();
+        for line in std::io::BufReader::new(stdout)
+            .lines()
+            .map_while(Result::ok)
+        {
+            if line.starts_with("mission #1 step 1") {
+                let _ = started_tx.send(());
+            }
+            seen.push_str(&line);
+            seen.push('\n');
+        }
+        seen
+    });
+    let started = tokio::task::spawn_blocking(move || {
+        started_rx.recv_timeout(Duration::from_secs(60)).is_ok()
+    })
+    .await
+    .unwrap();
+    if started {
+        emulator
+            .inject(Injection::AxisError {
+                node: 1,
+                error: 0x40,
+            })
+            .await;
+    } else {
         let _ = child.kill();
-        panic!("the axes never came up: {:?}", emulator.status());
     }
-    emulator
-        .inject(Injection::AxisError {
-            node: 1,
-            error: 0x40,
-        })
-        .await;
     let out = tokio::task::spawn_blocking(move || child.wait_with_output())
         .await
         .unwrap()
         .expect("bedside exits");
     let all = format!(
         "{}{}",
-        String::from_utf8_lossy(&out.stdout),
+        reader.join().expect("the reader ends with the process"),
         String::from_utf8_lossy(&out.stderr)
     );
+    assert!(started, "the run never started a mission: {all}");
     assert_eq!(out.status.code(), Some(3), "{all}");
     assert!(all.contains("home fix unavailable"), "{all}");
     // The injected axis error, or — should the emulated guest stall the binary past a
