@@ -91,7 +91,8 @@ fn missing_devices_are_a_clear_error_not_a_hang() {
         )],
     );
     let all = text(&out);
-    assert_eq!(out.status.code(), Some(2), "{all}");
+    // Hardware unavailable (69), not a configuration error (2): the node may appear later.
+    assert_eq!(out.status.code(), Some(69), "{all}");
     assert!(all.contains("/dev/spidev7.0 does not exist"), "{all}");
     assert!(
         all.contains("wheel counters (linux): NotConnected"),
