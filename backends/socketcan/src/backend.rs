@@ -695,6 +695,8 @@ mod tests {
     struct Rig {
         bus: MemoryBus,
         host: usize,
+        /// The emulated drives' endpoint.
+        drives: usize,
         emulator: Emulator,
         devices: OdriveDevices,
     }
@@ -721,8 +723,10 @@ mod tests {
             Pose::new(1000.0, 2000.0, 0.0),
         );
         let bus = MemoryBus::new("mem0");
+        let drives_link = bus.endpoint();
+        let drives = drives_link.id();
         let emulator = Emulator::start(
-            bus.endpoint(),
+            drives_link,
             EmulatorConfig {
                 nodes: settings.node_ids(),
                 scale: settings.scale(&platform),
@@ -740,6 +744,7 @@ mod tests {
         Rig {
             bus,
             host,
+            drives,
             emulator,
             devices,
         }
@@ -785,6 +790,7 @@ mod tests {
             assert!(times.len() >= 40, "node {node}: {} frames", times.len());
             let widest = times.windows(2).map(|w| w[1] - w[0]).max().expect("gaps");
             assert!(widest <= keepalive, "node {node}: a gap of {widest:?}");
+            eprintln!("node {node}: widest gap between host frames {widest:?}");
         }
     }
 
@@ -810,8 +816,7 @@ mod tests {
         }
         assert_eq!(Instant::now(), failed_at);
         let history = rig.bus.history();
-        let emulator_id = history[0].from;
-        let last_heard = last_from(&history, emulator_id, 1);
+        let last_heard = last_from(&history, rig.drives, 1);
         assert_eq!(error.kind, ErrorKind::Timeout);
         assert!(
             error
@@ -820,6 +825,10 @@ mod tests {
             "{error}"
         );
         assert!(!error.message.contains("node 0"), "{error}");
+        eprintln!(
+            "named and stopped {:?} after the silent drive's last frame",
+            failed_at - last_heard
+        );
         // One read period after the deadline at the latest: before the watchdog's bound.
         assert!(
             failed_at - last_heard < ESTIMATES_DUE + READ_PERIOD,
