@@ -268,7 +268,7 @@ async fn heartbeat_loss_stops_both_motors_within_the_timeout_and_latches_the_fau
     assert!(
         error
             .message
-            .contains("node 0 (left wheel): heartbeat lost"),
+            .contains("heartbeat lost on node 0 (left wheel)"),
         "{error}"
     );
     assert!(matches!(state, MissionState::Failed { reason } if reason.contains("heartbeat lost")));
@@ -314,16 +314,20 @@ async fn a_node_gone_silent_stops_both_motors() {
     else {
         return;
     };
-    // No estimates make the samples stale (6 × 50 ms here) before the heartbeat deadline
-    // (500 ms); either way both motors stop within the heartbeat timeout.
-    let timeout = Duration::from_millis(100) * HEARTBEAT_MISSES;
-    assert!(took <= timeout + SLACK, "{took:?}");
-    let named = match &fault {
-        Fault::StaleSamples { .. } => true,
-        Fault::Backend(e) => e.message.contains("node 1 (right wheel): heartbeat lost"),
-        _ => false,
+    // Issue 14 (14): the stop was "no counter sample for 151 ms" and came at the heartbeat
+    // deadline. The overdue estimates name the silent node one read before the samples would
+    // go stale (6 × 50 ms here, so 250 ms), long before the heartbeat deadline (500 ms).
+    let estimates_due = Duration::from_millis(50 * 5);
+    assert!(took <= estimates_due + SLACK, "{took:?}");
+    let Fault::Backend(error) = &fault else {
+        panic!("the cause, not a stale sample: {fault:?}")
     };
-    assert!(named, "{fault:?}");
+    assert!(
+        error
+            .message
+            .contains("encoder estimates lost on node 1 (right wheel)"),
+        "{error}"
+    );
     assert!(matches!(state, MissionState::Failed { .. }));
 }
 
@@ -558,4 +562,106 @@ async fn frames_on_the_bus_decode_with_the_vendor_dbc_to_the_intended_values() {
         "right {}",
         max_vel[1]
     );
+}
+
+/// Issue 14 (15, 17, 18), end to end through the binary: `bedside run` on the ODrive profile
+/// against the emulator, an axis error injected once the axes are up. The run exits 3 (a
+/// fault, not 1 or 2); its table lists both startup missions, the home mission as never
+/// started; and — what the book promised, where only `Estop` had been seen — the last state
+/// frame to each axis is `Set_Axis_Requested_State(IDLE)`, sent before the process exited.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_run_ended_by_an_axis_error_exits_3_and_leaves_both_axes_idle() {
+    let Some(vcan) = bus() else { return };
+    let profile = concat!(env!("CARGO_MANIFEST_DIR"), "/config/odrive-can.toml");
+    let mut config = BedsideSettings::load(&[profile.into()]).expect("the profile loads");
+    if let Some(o) = config.odrive.as_mut() {
+        o.interface = vcan.name().to_string();
+    }
+    let emulator = bedside::emulate::start(&config, &args(vcan.name(), [0, 1])).unwrap();
+    let log = tempfile::NamedTempFile::new().unwrap();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_bedside"))
+        .args(["run", "--config", profile, "--can-log"])
+        .arg(log.path())
+        .env("BEDSIDE__ODRIVE__INTERFACE", vcan.name())
+        // The emulated guest's scheduling (see `can_config`): debug builds of the binary and
+        // the emulator there were seen stalling 265 and 510 ms, so more room than the
+        // in-process tests need.
+        .env("BEDSIDE__WATCHDOG__STALE_AFTER_PERIODS", "10")
+        .env("BEDSIDE__ODRIVE__HEARTBEAT_MISSES", "10")
+        .env_remove("RUST_LOG")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("bedside starts");
+    // Once the run has started its first mission: the fault comes while it runs, not during
+    // start-up. (A debug build of the binary on the guest's emulated CPU is too slow to drive
+    // for long — its first cycles were seen 440 ms late — and may stop on stale samples of its
+    // own first; the test holds for any fault.)
+    let stdout = child.stdout.take().expect("piped stdout");
+    let (started_tx, started_rx) = std::sync::mpsc::channel();
+    let reader = std::thread::spawn(move || {
+        use std::io::BufRead as _;
+        let mut seen = String::new();
+        for line in std::io::BufReader::new(stdout)
+            .lines()
+            .map_while(Result::ok)
+        {
+            if line.starts_with("mission #1 step 1") {
+                let _ = started_tx.send(());
+            }
+            seen.push_str(&line);
+            seen.push('\n');
+        }
+        seen
+    });
+    let started = tokio::task::spawn_blocking(move || {
+        started_rx.recv_timeout(Duration::from_secs(60)).is_ok()
+    })
+    .await
+    .unwrap();
+    if started {
+        emulator
+            .inject(Injection::AxisError {
+                node: 1,
+                error: 0x40,
+            })
+            .await;
+    } else {
+        let _ = child.kill();
+    }
+    let out = tokio::task::spawn_blocking(move || child.wait_with_output())
+        .await
+        .unwrap()
+        .expect("bedside exits");
+    let all = format!(
+        "{}{}",
+        reader.join().expect("the reader ends with the process"),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(started, "the run never started a mission: {all}");
+    assert_eq!(out.status.code(), Some(3), "{all}");
+    assert!(all.contains("home fix unavailable"), "{all}");
+    // The injected axis error, or — should the emulated guest stall the binary past a
+    // deadline first — the fault that saw the stall.
+    assert!(all.contains("stopped on a fault: "), "{all}");
+    assert!(all.contains("#2   home"), "{all}");
+    assert!(
+        all.contains("not started: still queued when the run ended"),
+        "{all}"
+    );
+    let text = std::fs::read_to_string(log.path()).unwrap();
+    for node in [0, 1] {
+        let to_node: Vec<Message> = text
+            .lines()
+            .filter_map(parse_line)
+            .filter_map(|l| l.frame.decode().ok())
+            .filter(|(n, m)| *n == node && matches!(m, Message::Estop | Message::SetAxisState(_)))
+            .map(|(_, m)| m)
+            .collect();
+        assert_eq!(
+            to_node.last(),
+            Some(&Message::SetAxisState(AxisState::IDLE)),
+            "node {node}: {to_node:?}"
+        );
+    }
 }

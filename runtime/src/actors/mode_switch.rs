@@ -16,7 +16,7 @@ use tokio::sync::{broadcast, mpsc, oneshot, watch};
 use tokio::task::JoinHandle;
 
 enum Request {
-    Event(ModeEvent, oneshot::Sender<Result<(), ModeRefused>>),
+    Event(ModeEvent, oneshot::Sender<Result<(), ModeRequestError>>),
 }
 
 #[derive(Debug, Clone)]
@@ -48,6 +48,10 @@ pub enum AtHomeError {
 pub enum ModeRequestError {
     #[error(transparent)]
     Refused(#[from] ModeRefused),
+    /// "At home" cannot be honoured on this robot: no range finder can fix its pose
+    /// ([`RelocaliserHandle::unavailable`]).
+    #[error("the home fix is unavailable: {0}")]
+    FixUnavailable(String),
     #[error("the mode actor is not running")]
     Stopped,
 }
@@ -67,7 +71,7 @@ impl ModeHandle {
             .send(Request::Event(event, reply))
             .await
             .map_err(|_| ModeRequestError::Stopped)?;
-        Ok(rx.await.map_err(|_| ModeRequestError::Stopped)??)
+        rx.await.map_err(|_| ModeRequestError::Stopped)?
     }
 
     /// "At home now": re-localise (the result arrives as a mode change).
@@ -173,6 +177,17 @@ pub fn spawn_modes(wiring: ModeParts) -> (ModeHandle, JoinHandle<()>) {
                     None => break,
                 },
             };
+            // From the API or a joystick button alike: refused before the machine would start
+            // a fix that cannot be made (and leave the robot lost by its failure).
+            if event == ModeEvent::AtHome
+                && let Some(reason) = relocaliser.unavailable()
+            {
+                tracing::warn!(%reason, "\"at home\" refused");
+                if let Some(reply) = reply {
+                    let _ = reply.send(Err(ModeRequestError::FixUnavailable(reason.to_string())));
+                }
+                continue;
+            }
             let result = machine.on(event);
             match &result {
                 Ok(actions) => {
@@ -193,7 +208,7 @@ pub fn spawn_modes(wiring: ModeParts) -> (ModeHandle, JoinHandle<()>) {
                 }
             });
             if let Some(reply) = reply {
-                let _ = reply.send(result.map(|_| ()));
+                let _ = reply.send(result.map(|_| ()).map_err(Into::into));
             }
         }
         motion.stop_manual();
