@@ -283,6 +283,7 @@ async fn drive_square(
         motion: robot.motion.clone(),
         odometer: robot.odometer.clone(),
         tolerance: config.navigation.tolerance(&config.platform),
+        longest_leg_mm: config.room.diagonal_mm(),
     };
     let goals = square(Pose::new(start.x_mm, start.y_mm, 0.0), side, clockwise);
     let result = navigator.drive(&goals).await;

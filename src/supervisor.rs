@@ -231,6 +231,7 @@ impl Robot {
             motion: motion.clone(),
             odometer: odometer.clone(),
             tolerance,
+            longest_leg_mm: config.room.diagonal_mm(),
         };
         let (relocaliser, task) = spawn_relocaliser(
             relocaliser_config(config),

@@ -154,6 +154,7 @@ async fn run_case(case: Case) {
             motion: robot.motion.clone(),
             odometer: robot.odometer.clone(),
             tolerance: config().navigation.tolerance(&config().platform),
+            longest_leg_mm: config().room.diagonal_mm(),
         };
         let pose = robot.odometer.pose();
         let ahead = Goal {

@@ -114,8 +114,8 @@ pub enum PlanError {
     #[error("the {what} is not a finite number: {value}")]
     NotFinite { what: &'static str, value: f64 },
     #[error(
-        "a leg of {distance_mm:.0} mm is longer than any room ({max_mm:.0} mm, the diagonal of \
-         the largest): the pose or the target is not in the room"
+        "a leg of {distance_mm:.0} mm is longer than the room's diagonal ({max_mm:.0} mm): the \
+         pose or the target is not in the room"
     )]
     TooLong { distance_mm: f64, max_mm: f64 },
     #[error("a step of {pulses:.0} pulses is more than the counters can count ({MAX_PULSES})")]
@@ -128,6 +128,22 @@ fn finite(what: &'static str, value: f64) -> Result<f64, PlanError> {
     } else {
         Err(PlanError::NotFinite { what, value })
     }
+}
+
+/// Refuses a leg from `start` to `goal` longer than `max_mm` (the room's diagonal: no two points
+/// in the room are farther apart) or not finite. [`plan_with`] applies it with [`MAX_LEG_MM`];
+/// the navigator, which knows the room, with the room's own diagonal.
+pub fn check_leg(start: &Pose, goal: &Goal, max_mm: f64) -> Result<f64, PlanError> {
+    let x = finite("goal x", goal.x_mm)?;
+    let y = finite("goal y", goal.y_mm)?;
+    let distance_mm = finite("leg length", (x - start.x_mm).hypot(y - start.y_mm))?;
+    if distance_mm > max_mm {
+        return Err(PlanError::TooLong {
+            distance_mm,
+            max_mm,
+        });
+    }
+    Ok(distance_mm)
 }
 
 /// Builds a plan through `goals` in order, starting from `start`.
@@ -192,13 +208,7 @@ pub fn plan_with(
         let point = Point2::new(x, y);
 
         let offset = point - builder.pose.position();
-        let distance_mm = finite("leg length", offset.norm())?;
-        if distance_mm > MAX_LEG_MM {
-            return Err(PlanError::TooLong {
-                distance_mm,
-                max_mm: MAX_LEG_MM,
-            });
-        }
+        let distance_mm = check_leg(&builder.pose, goal, MAX_LEG_MM)?;
         if whole_pulses(geometry.pulses_for_mm(distance_mm))? > 0 {
             let forward = offset.y.atan2(offset.x);
             builder.backwards = options.reverse_where_shorter
@@ -530,6 +540,21 @@ mod tests {
             heading_rad: None,
         };
         assert!(plan(&G, Pose::default(), &[diagonal]).is_ok());
+    }
+
+    #[test]
+    fn a_leg_longer_than_the_rooms_diagonal_is_refused() {
+        let start = Pose::new(700.0, 700.0, 0.0);
+        let across = Goal {
+            x_mm: 3700.0,
+            y_mm: 4700.0,
+            heading_rad: None,
+        };
+        assert_eq!(check_leg(&start, &across, 5000.0), Ok(5000.0));
+        assert!(matches!(
+            check_leg(&start, &across, 4999.0),
+            Err(PlanError::TooLong { max_mm, .. }) if max_mm == 4999.0
+        ));
     }
 
     /// A geometry whose pulse is vanishingly small turns an ordinary leg into more pulses than an

@@ -145,6 +145,7 @@ async fn drive(
         motion: robot.motion.clone(),
         odometer: robot.odometer.clone(),
         tolerance,
+        longest_leg_mm: config.room.diagonal_mm(),
     };
     let mut estimates = robot.odometer.subscribe();
     let mut points = Vec::new();

@@ -32,6 +32,9 @@ pub struct Navigator {
     pub motion: MotionHandle,
     pub odometer: OdometerHandle,
     pub tolerance: Tolerance,
+    /// The room's diagonal: a leg longer than this starts or ends outside the room (odometry gone
+    /// wild, a target that slipped past the checks) and is refused rather than driven.
+    pub longest_leg_mm: f64,
 }
 
 impl Navigator {
@@ -79,6 +82,8 @@ impl Navigator {
     }
 
     async fn leg(&self, goal: &Goal, options: PlanOptions) -> Result<PlanOutcome, MotionError> {
+        planner::check_leg(&self.odometer.pose(), goal, self.longest_leg_mm)
+            .map_err(|e| MotionError::Plan(e.to_string()))?;
         let plan = planner::plan_with(
             &self.geometry,
             options,
