@@ -1,5 +1,9 @@
 //! The CLI's side of the API: a small blocking HTTP client (ureq, no TLS — the API is local) for
 //! `bedside mission …`, `bedside status`, `bedside estop` and friends.
+//!
+//! Every POST says `Content-Type: application/json` and carries the `X-Bedside-Client` header:
+//! the API's gate refuses state-changing requests without them, since a web page could send
+//! those to the robot from another site (`src/api/guard.rs`).
 
 use serde_json::Value;
 use std::time::Duration;
@@ -21,6 +25,9 @@ pub enum ClientError {
     #[error("the runtime answered something that is not JSON: {0}")]
     BadAnswer(String),
 }
+
+/// What the CLI says it is in `X-Bedside-Client` (the server reads only that the header is there).
+const CLIENT_NAME: &str = concat!("bedside-cli/", env!("CARGO_PKG_VERSION"));
 
 pub struct Client {
     agent: ureq::Agent,
@@ -55,7 +62,11 @@ impl Client {
 
     pub fn post(&self, path: &str, body: Option<&Value>) -> Result<Value, ClientError> {
         let url = format!("{}{path}", self.base);
-        let mut request = self.agent.post(&url);
+        let mut request = self
+            .agent
+            .post(&url)
+            .header("Content-Type", "application/json")
+            .header(crate::api::CLIENT_HEADER, CLIENT_NAME);
         if let Some(t) = &self.token {
             request = request.header("Authorization", format!("Bearer {t}"));
         }

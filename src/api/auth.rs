@@ -28,13 +28,15 @@ fn same(a: &[u8], b: &[u8]) -> bool {
     a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
 }
 
-/// Whether the request carries `Authorization: Bearer <token>`.
+/// Whether the request carries `Authorization: Bearer <token>`; the scheme's name is
+/// case-insensitive (RFC 7235 §2.1), so `bearer` and `BEARER` count too.
 pub fn authorised(headers: &HeaderMap, token: &str) -> bool {
     headers
         .get(header::AUTHORIZATION)
         .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.strip_prefix("Bearer "))
-        .is_some_and(|given| same(given.trim().as_bytes(), token.as_bytes()))
+        .and_then(|v| v.trim_start().split_once(' '))
+        .filter(|(scheme, _)| scheme.eq_ignore_ascii_case("bearer"))
+        .is_some_and(|(_, given)| same(given.trim().as_bytes(), token.as_bytes()))
 }
 
 /// Middleware: every request needs the token when one is configured.
@@ -87,5 +89,19 @@ mod tests {
         assert!(!authorised(&h, "s3cre"));
         h.insert(header::AUTHORIZATION, "Basic s3cret".parse().unwrap());
         assert!(!authorised(&h, "s3cret"));
+        h.insert(header::AUTHORIZATION, "Bearers3cret".parse().unwrap());
+        assert!(!authorised(&h, "s3cret"));
+    }
+
+    #[test]
+    fn the_scheme_name_is_case_insensitive() {
+        let mut h = HeaderMap::new();
+        for scheme in ["bearer", "BEARER", "BeArEr"] {
+            h.insert(
+                header::AUTHORIZATION,
+                format!("{scheme} s3cret").parse().unwrap(),
+            );
+            assert!(authorised(&h, "s3cret"), "{scheme}");
+        }
     }
 }

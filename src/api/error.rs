@@ -49,24 +49,55 @@ impl From<MissionError> for ApiError {
 }
 
 /// Parses a JSON body. Malformed JSON is 400, well-formed JSON of the wrong shape 422, a body over
-/// the size limit 413 (from axum's body limit); an empty body is `None` for the endpoints whose
+/// the size limit 413 (from `read_body.rs`); an empty body is `None` for the endpoints whose
 /// body is optional.
+///
+/// In two steps, text to a JSON value and the value to `T`, because serde_json reports some
+/// shape errors met while parsing text as syntax errors (a number where an enum is expected,
+/// `"priority": 1`, is "expected value"): only the first step can be malformed JSON, and
+/// everything the second refuses is the wrong shape.
 pub fn parse<T: DeserializeOwned>(body: &[u8]) -> Result<Option<T>, ApiError> {
     if body.iter().all(u8::is_ascii_whitespace) {
         return Ok(None);
     }
-    serde_json::from_slice(body).map(Some).map_err(|e| {
-        use serde_json::error::Category;
-        match e.classify() {
-            Category::Data => ApiError::new(
-                StatusCode::UNPROCESSABLE_ENTITY,
-                format!("invalid request: {e}"),
-            ),
-            Category::Syntax | Category::Eof | Category::Io => {
-                ApiError::new(StatusCode::BAD_REQUEST, format!("malformed JSON: {e}"))
-            }
-        }
-    })
+    let value: serde_json::Value = serde_json::from_slice(body)
+        .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, format!("malformed JSON: {e}")))?;
+    serde_path_to_error::deserialize(value)
+        .map(Some)
+        .map_err(|e| {
+            let field = e.path().to_string();
+            let message = if field == "." {
+                format!("invalid request: {}", e.inner())
+            } else {
+                format!("invalid request: `{field}`: {}", e.inner())
+            };
+            ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, message)
+        })
+}
+
+/// Middleware, innermost: an error answer that is not JSON (a rejection axum produces before a
+/// handler runs, such as a mission id that is not UTF-8 after percent-decoding) becomes
+/// `{"error": "<its text>"}`, so every error a client sees has the one shape.
+pub async fn json_errors(request: Request, next: axum::middleware::Next) -> Response {
+    let response = next.run(request).await;
+    let status = response.status();
+    let is_json = response
+        .headers()
+        .get(axum::http::header::CONTENT_TYPE)
+        .is_some_and(|v| v.as_bytes().starts_with(b"application/json"));
+    if !(status.is_client_error() || status.is_server_error()) || is_json {
+        return response;
+    }
+    let text = axum::body::to_bytes(response.into_body(), 4096)
+        .await
+        .map(|b| String::from_utf8_lossy(&b).trim().to_string())
+        .unwrap_or_default();
+    let message = if text.is_empty() {
+        status.canonical_reason().unwrap_or("error").to_string()
+    } else {
+        text
+    };
+    ApiError::new(status, message).into_response()
 }
 
 /// A JSON body that may be absent.
@@ -110,6 +141,26 @@ mod tests {
     #[allow(dead_code)]
     struct Thing {
         n: u32,
+    }
+
+    #[derive(Debug, serde::Deserialize)]
+    #[serde(rename_all = "kebab-case")]
+    enum Level {
+        Normal,
+    }
+
+    #[derive(Debug, serde::Deserialize)]
+    #[allow(dead_code)]
+    struct WithEnum {
+        level: Level,
+    }
+
+    #[test]
+    fn a_number_where_a_name_is_expected_is_the_wrong_shape_naming_the_field() {
+        let e = parse::<WithEnum>(br#"{"level": 1}"#).unwrap_err();
+        assert_eq!(e.status, StatusCode::UNPROCESSABLE_ENTITY, "{}", e.message);
+        assert!(e.message.contains("invalid request: `level`"), "{}", e.message);
+        assert!(parse::<WithEnum>(br#"{"level": "normal"}"#).unwrap().is_some());
     }
 
     #[test]

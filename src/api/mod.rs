@@ -4,21 +4,29 @@
 //! It listens on 127.0.0.1 by default. Any other address needs a bearer token (`api.token`, or
 //! `BEDSIDE__API__TOKEN` in the environment); without one the configuration is refused and the
 //! runtime does not start. A configured token is required on every request, loopback included.
-//! Bodies are limited to `api.max_body_bytes`; every error is JSON `{"error": "..."}`. The shape
-//! is documented in `openapi.json` (served at `GET /openapi.json`), kept by hand and tested
-//! against the server (`tests/api.rs`).
+//! In front of the token, the gate (`guard.rs`) refuses what a web page could send: a foreign
+//! `Host` or `Origin`, a state-changing request that is not JSON. Bodies are read whole within
+//! `api.max_body_bytes` and `api.body_read_timeout_ms` (`read_body.rs`); connections are capped
+//! and their headers timed (`serve.rs`); every error is JSON `{"error": "..."}`. The shape is
+//! documented in `openapi.json` (served at `GET /openapi.json`), kept by hand and tested against
+//! the server (`tests/api.rs`).
+//!
+//! The layers a request passes, outermost first: gate, token, body, JSON errors, router.
 
 mod auth;
 mod error;
+pub mod guard;
 mod missions;
+mod read_body;
+mod serve;
 pub mod status;
 
 pub use auth::bind_refusal;
 pub use error::ApiError;
+pub use guard::CLIENT_HEADER;
 
 use crate::Robot;
 use axum::Router;
-use axum::extract::DefaultBodyLimit;
 use axum::http::{StatusCode, header};
 use axum::response::IntoResponse;
 use axum::routing::{get, post};
@@ -33,8 +41,9 @@ use bedside_runtime::timing::LoopMetrics;
 use serde::{Deserialize, Serialize};
 use std::net::SocketAddr;
 use std::sync::Arc;
+use std::time::Duration;
 use tokio::net::TcpListener;
-use tokio::sync::watch;
+use tokio::sync::{Semaphore, watch};
 
 /// The API's shape, kept by hand next to the handlers.
 pub const OPENAPI: &str = include_str!("openapi.json");
@@ -51,6 +60,22 @@ pub struct ApiSettings {
     pub token: Option<String>,
     /// Largest request body accepted.
     pub max_body_bytes: usize,
+    /// Host names (without a port) the API is reached by besides the listen address (and, for
+    /// a loopback listen, `localhost`, `127.0.0.1`, `[::1]`): e.g. the robot's `robot.local`.
+    /// Any other `Host` is refused (DNS rebinding).
+    pub allowed_hosts: Vec<String>,
+    /// Origins (`http://host[:port]`) of web pages served elsewhere that may call the API;
+    /// the API's own origin always may. Empty: no other page may.
+    pub allowed_origins: Vec<String>,
+    /// Connections served at once; past it a connection gets 503 and is closed.
+    pub max_connections: usize,
+    /// Status streams (`GET /status/stream`) open at once; past it 503.
+    pub max_status_streams: usize,
+    /// A request's headers must arrive within this, and a kept-alive connection is closed after
+    /// this long without a request.
+    pub header_read_timeout_ms: u64,
+    /// A request's body must arrive within this once its headers are in.
+    pub body_read_timeout_ms: u64,
 }
 
 fn redacted<S: serde::Serializer>(token: &Option<String>, s: S) -> Result<S::Ok, S::Error> {
@@ -66,9 +91,24 @@ impl Default for ApiSettings {
             listen: "127.0.0.1:7477".into(),
             token: None,
             max_body_bytes: 16 * 1024,
+            allowed_hosts: Vec::new(),
+            allowed_origins: Vec::new(),
+            // A board has a few hundred descriptors to spare at most, and the API's callers are
+            // an operator's CLI, a dashboard or two and a web app: 64 leaves room for all of them
+            // with their keep-alive connections, and bounds what a flood can take.
+            max_connections: 64,
+            // Each stream sends a status on every change; a handful of dashboards is plenty.
+            max_status_streams: 8,
+            // Far above what a local client on loopback or a LAN needs; short enough that idle
+            // or half-sent connections give their slot back within seconds.
+            header_read_timeout_ms: 5_000,
+            body_read_timeout_ms: 5_000,
         }
     }
 }
+
+/// The bounds on one value of `[api]`: (key, value, least, most, unit).
+type Bound = (&'static str, u64, u64, u64, &'static str);
 
 impl ApiSettings {
     pub fn listen_addr(&self) -> Option<SocketAddr> {
@@ -93,12 +133,47 @@ impl ApiSettings {
                 }
             }
         }
-        if !(64..=1024 * 1024).contains(&self.max_body_bytes) {
+        let bounds: [Bound; 5] = [
+            ("api.max_body_bytes", self.max_body_bytes as u64, 64, 1024 * 1024, "bytes"),
+            // The CLI, a dashboard's stream and its requests need a few; more than the
+            // descriptors a board has to spare would defeat the cap.
+            ("api.max_connections", self.max_connections as u64, 4, 4096, "connections"),
+            ("api.max_status_streams", self.max_status_streams as u64, 1, 256, "streams"),
+            ("api.header_read_timeout_ms", self.header_read_timeout_ms, 100, 600_000, "ms"),
+            ("api.body_read_timeout_ms", self.body_read_timeout_ms, 100, 600_000, "ms"),
+        ];
+        for (key, value, lo, hi, unit) in bounds {
+            if !(lo..=hi).contains(&value) {
+                c.invalid(key, value, format!("a whole number from {lo} to {hi} {unit}"));
+            }
+        }
+        if self.max_status_streams >= self.max_connections {
             c.invalid(
-                "api.max_body_bytes",
-                self.max_body_bytes,
-                "from 64 to 1048576 bytes",
+                "api.max_status_streams",
+                self.max_status_streams,
+                format!(
+                    "fewer than api.max_connections ({}), or open streams would leave no connection for a request",
+                    self.max_connections
+                ),
             );
+        }
+        for (i, host) in self.allowed_hosts.iter().enumerate() {
+            if let Some(why) = guard::host_refusal(host) {
+                c.invalid(format!("api.allowed_hosts[{i}]"), format!("{host:?}"), why);
+            }
+        }
+        for (i, origin) in self.allowed_origins.iter().enumerate() {
+            if let Some(why) = guard::origin_refusal(origin) {
+                c.invalid(format!("api.allowed_origins[{i}]"), format!("{origin:?}"), why);
+            }
+        }
+    }
+
+    /// The connection bounds `serve` applies.
+    fn connection_limits(&self) -> serve::ConnectionLimits {
+        serve::ConnectionLimits {
+            max_connections: self.max_connections,
+            header_read_timeout: Duration::from_millis(self.header_read_timeout_ms),
         }
     }
 }
@@ -114,6 +189,9 @@ pub struct ApiState {
     pub speeds: watch::Receiver<WheelPair<f64>>,
     /// The control loop's timing statistics.
     pub timing: LoopMetrics,
+    /// One permit per status stream that may be open (`api.max_status_streams`; the router
+    /// sets the number).
+    pub status_streams: Arc<Semaphore>,
 }
 
 impl ApiState {
@@ -126,6 +204,7 @@ impl ApiState {
             modes: robot.modes.clone(),
             speeds: status::track_speeds(robot.sampler.subscribe(), mm_per_pulse),
             timing: robot.sampler.metrics().clone(),
+            status_streams: Arc::new(Semaphore::new(ApiSettings::default().max_status_streams)),
         }
     }
 }
@@ -149,8 +228,18 @@ async fn wrong_method() -> ApiError {
 }
 
 /// The whole API.
-pub fn router(state: ApiState, settings: &ApiSettings) -> Router {
+pub fn router(mut state: ApiState, settings: &ApiSettings) -> Router {
     let token: Option<Arc<str>> = settings.token().map(Arc::from);
+    let gate = Arc::new(guard::Gate::new(
+        settings.listen_addr(),
+        &settings.allowed_hosts,
+        &settings.allowed_origins,
+    ));
+    let body_limits = read_body::BodyLimits {
+        max_bytes: settings.max_body_bytes,
+        timeout: Duration::from_millis(settings.body_read_timeout_ms),
+    };
+    state.status_streams = Arc::new(Semaphore::new(settings.max_status_streams));
     Router::new()
         .route("/openapi.json", get(openapi))
         .route("/status", get(status::status))
@@ -170,11 +259,16 @@ pub fn router(state: ApiState, settings: &ApiSettings) -> Router {
         .fallback(no_such_endpoint)
         .method_not_allowed_fallback(wrong_method)
         .with_state(state)
-        .layer(DefaultBodyLimit::max(settings.max_body_bytes))
+        .layer(axum::middleware::from_fn(error::json_errors))
+        .layer(axum::middleware::from_fn_with_state(
+            body_limits,
+            read_body::read_body,
+        ))
         .layer(axum::middleware::from_fn_with_state(
             token,
             auth::require_token,
         ))
+        .layer(axum::middleware::from_fn_with_state(gate, guard::gate))
 }
 
 /// Binds the listen address (before anything is announced, so a busy port is an error at start).
@@ -188,13 +282,54 @@ pub async fn bind(settings: &ApiSettings) -> std::io::Result<TcpListener> {
     TcpListener::bind(addr).await
 }
 
-/// Serves until `shutdown` resolves.
-pub async fn serve(
+/// Serves until `shutdown` resolves, within the connection bounds of `settings` (`serve.rs`).
+pub fn serve(
     listener: TcpListener,
     router: Router,
+    settings: &ApiSettings,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
-) -> std::io::Result<()> {
-    axum::serve(listener, router)
-        .with_graceful_shutdown(shutdown)
-        .await
+) -> impl std::future::Future<Output = std::io::Result<()>> + Send + 'static {
+    serve::serve(listener, router, settings.connection_limits(), shutdown)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn problems(settings: &ApiSettings) -> Vec<String> {
+        let mut c = Checker::new();
+        settings.check(&mut c);
+        c.issues().iter().map(|i| i.key.clone()).collect()
+    }
+
+    #[test]
+    fn the_defaults_pass_and_each_bound_names_its_key() {
+        assert_eq!(problems(&ApiSettings::default()), Vec::<String>::new());
+        let bad = ApiSettings {
+            max_connections: 2,
+            max_status_streams: 0,
+            header_read_timeout_ms: 0,
+            body_read_timeout_ms: 10_000_000,
+            allowed_hosts: vec!["robot.local:7477".into()],
+            allowed_origins: vec!["*".into()],
+            ..ApiSettings::default()
+        };
+        assert_eq!(
+            problems(&bad),
+            [
+                "api.max_connections",
+                "api.max_status_streams",
+                "api.header_read_timeout_ms",
+                "api.body_read_timeout_ms",
+                "api.allowed_hosts[0]",
+                "api.allowed_origins[0]",
+            ]
+        );
+        let streams_fill_the_cap = ApiSettings {
+            max_connections: 8,
+            max_status_streams: 8,
+            ..ApiSettings::default()
+        };
+        assert_eq!(problems(&streams_fill_the_cap), ["api.max_status_streams"]);
+    }
 }

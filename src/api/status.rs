@@ -16,7 +16,7 @@ use futures_util::Stream;
 use serde::Serialize;
 use std::convert::Infallible;
 use std::time::Duration;
-use tokio::sync::{broadcast, watch};
+use tokio::sync::{OwnedSemaphorePermit, broadcast, watch};
 use tokio::time::Instant;
 
 /// A pose as people read it (degrees).
@@ -171,6 +171,8 @@ struct Feed {
     safety: watch::Receiver<bedside_runtime::actors::Safety>,
     next_status: Instant,
     started: bool,
+    /// This stream's place under `api.max_status_streams`, given back when the stream ends.
+    _slot: OwnedSemaphorePermit,
 }
 
 impl Feed {
@@ -222,8 +224,15 @@ impl Feed {
 
 pub async fn stream(
     State(api): State<ApiState>,
-) -> Sse<impl Stream<Item = Result<Event, Infallible>>> {
+) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ApiError> {
+    let slot = api.status_streams.clone().try_acquire_owned().map_err(|_| {
+        ApiError::new(
+            axum::http::StatusCode::SERVICE_UNAVAILABLE,
+            "as many status streams are open as api.max_status_streams allows; try again later",
+        )
+    })?;
     let feed = Feed {
+        _slot: slot,
         missions: api.missions.subscribe(),
         pose: api.odometer.subscribe(),
         queue: api.missions.subscribe_state(),
@@ -235,7 +244,7 @@ pub async fn stream(
     let events = futures_util::stream::unfold(feed, |mut feed| async move {
         feed.next().await.map(|e| (Ok(e), feed))
     });
-    Sse::new(events).keep_alive(KeepAlive::default())
+    Ok(Sse::new(events).keep_alive(KeepAlive::default()))
 }
 
 #[cfg(test)]

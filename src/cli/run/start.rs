@@ -153,7 +153,7 @@ async fn start_api(config: &BedsideSettings, robot: &Robot) -> Result<ApiServer,
     let state = api::ApiState::new(robot, config.platform.mm_per_pulse);
     let router = api::router(state, &config.api);
     let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let task = tokio::spawn(api::serve(listener, router, async move {
+    let task = tokio::spawn(api::serve(listener, router, &config.api, async move {
         let _ = stop_rx.await;
     }));
     say!("api: listening on http://{addr}");
