@@ -213,6 +213,13 @@ fn bad_input_gets_the_right_error_and_changes_nothing() {
             "invalid request",
         ),
         (
+            "a number for the priority",
+            br#"{"mission": {"kind": "home"}, "priority": 1}"#.to_vec(),
+            Some(TOKEN),
+            422,
+            "`priority`",
+        ),
+        (
             "empty body",
             Vec::new(),
             Some(TOKEN),

@@ -4,6 +4,7 @@
 
 pub mod cli;
 
+pub mod raw_http;
 pub mod runtime;
 
 use bedside::{BedsideSettings, Robot};

@@ -60,19 +60,25 @@ impl Runtime {
     /// Starts `bedside run --serve` with [`PROFILE`] plus `extra` TOML, on `database`, with the
     /// test token; waits for its readiness line.
     pub fn start(extra: &str, database: &Path) -> Runtime {
+        Self::start_with(&merge(PROFILE, extra), database, Some(TOKEN))
+    }
+
+    /// Starts `bedside run --serve` with exactly `profile` (layered over the defaults), on
+    /// `database`, with `token` or none (a blank `BEDSIDE__API__TOKEN` is no token).
+    pub fn start_with(profile_text: &str, database: &Path, token: Option<&str>) -> Runtime {
         let mut profile = tempfile::Builder::new()
             .suffix(".toml")
             .tempfile()
             .expect("temp profile");
         profile
-            .write_all(merge(PROFILE, extra).as_bytes())
+            .write_all(profile_text.as_bytes())
             .expect("write profile");
         let mut child = Command::new(env!("CARGO_BIN_EXE_bedside"))
             .args(["run", "--serve", "--config"])
             .arg(profile.path())
             .env_remove("RUST_LOG")
             .env("BEDSIDE__MISSIONS__DATABASE", database)
-            .env("BEDSIDE__API__TOKEN", TOKEN)
+            .env("BEDSIDE__API__TOKEN", token.unwrap_or(""))
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
@@ -176,7 +182,7 @@ impl Drop for Runtime {
 
 /// Appends `extra` to `base`, moving keys of a `[section]` both name into one table so TOML
 /// does not see the section twice.
-fn merge(base: &str, extra: &str) -> String {
+pub fn merge(base: &str, extra: &str) -> String {
     let mut out: Vec<String> = base.lines().map(str::to_string).collect();
     let mut section: Option<usize> = None;
     for line in extra.lines() {
