@@ -138,15 +138,35 @@ fn json_value() -> impl Strategy<Value = Value> {
         Just(Value::Null),
         any::<bool>().prop_map(Value::from),
         any::<i64>().prop_map(Value::from),
-        any::<f64>().prop_map(|f| serde_json::Number::from_f64(f).map_or(Value::Null, Value::Number)),
+        any::<f64>()
+            .prop_map(|f| serde_json::Number::from_f64(f).map_or(Value::Null, Value::Number)),
         "[ -~]{0,12}".prop_map(Value::from),
-        prop::sample::select(vec!["fetch", "go-to", "home", "urgent", "normal", "load", "unload", "shelf", "fridge"]).prop_map(Value::from),
+        prop::sample::select(vec![
+            "fetch", "go-to", "home", "urgent", "normal", "load", "unload", "shelf", "fridge"
+        ])
+        .prop_map(Value::from),
     ];
     leaf.prop_recursive(3, 24, 4, |inner| {
         prop_oneof![
             prop::collection::vec(inner.clone(), 0..4).prop_map(Value::from),
             prop::collection::btree_map(
-                prop::sample::select(vec!["mission", "kind", "item", "from", "to", "place", "pose", "priority", "reason", "what", "x_mm", "y_mm", "heading_deg", "extra"]).prop_map(str::to_string),
+                prop::sample::select(vec![
+                    "mission",
+                    "kind",
+                    "item",
+                    "from",
+                    "to",
+                    "place",
+                    "pose",
+                    "priority",
+                    "reason",
+                    "what",
+                    "x_mm",
+                    "y_mm",
+                    "heading_deg",
+                    "extra"
+                ])
+                .prop_map(str::to_string),
                 inner,
                 0..4
             )
@@ -166,7 +186,17 @@ fn mission_body() -> impl Strategy<Value = Value> {
         json!({ "what": "load" }),
         json!({ "reason": "test" }),
     ]);
-    let field = prop::sample::select(vec!["/mission/kind", "/mission/item", "/mission/from", "/mission/place", "/mission/pose/x_mm", "/priority", "/x_mm", "/what", "/reason"]);
+    let field = prop::sample::select(vec![
+        "/mission/kind",
+        "/mission/item",
+        "/mission/from",
+        "/mission/place",
+        "/mission/pose/x_mm",
+        "/priority",
+        "/x_mm",
+        "/what",
+        "/reason",
+    ]);
     (base, field, json_value()).prop_map(|(mut body, field, value)| {
         if let Some(slot) = body.pointer_mut(field) {
             *slot = value;
@@ -253,7 +283,14 @@ fn no_request_panics_or_answers_anything_but_json_errors_and_no_5xx_but_503() {
             served.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         }
         if (status.is_client_error() || status.is_server_error()) && method != Method::HEAD {
-            prop_assert_eq!(content_type.as_deref(), Some("application/json"), "{} {} -> {}", method, path, status);
+            prop_assert_eq!(
+                content_type.as_deref(),
+                Some("application/json"),
+                "{} {} -> {}",
+                method,
+                path,
+                status
+            );
             let error: Value = serde_json::from_slice(&text).unwrap_or(Value::Null);
             prop_assert!(
                 error["error"].is_string(),

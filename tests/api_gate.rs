@@ -19,9 +19,7 @@ const TABLET: &str = "http://tablet.local:8080";
 fn without_token(db: &std::path::Path) -> Runtime {
     let profile = runtime::merge(
         PROFILE,
-        &format!(
-            "[api]\nallowed_origins = [\"{TABLET}\"]\n[missions]\nconfirm = \"call\"\n"
-        ),
+        &format!("[api]\nallowed_origins = [\"{TABLET}\"]\n[missions]\nconfirm = \"call\"\n"),
     );
     Runtime::start_with(&profile, db, None)
 }
@@ -50,13 +48,25 @@ fn a_page_on_another_site_cannot_queue_stop_or_reset() {
     let host = host.as_str();
     let mission = home_mission();
     // (what, method, path, headers, body, status, part of the error)
-    type Case<'a> = (&'a str, &'a str, &'a str, Vec<(&'a str, &'a str)>, &'a str, u16, &'a str);
+    type Case<'a> = (
+        &'a str,
+        &'a str,
+        &'a str,
+        Vec<(&'a str, &'a str)>,
+        &'a str,
+        u16,
+        &'a str,
+    );
     let cases: Vec<Case> = vec![
         (
             "text/plain POST from a foreign origin",
             "POST",
             "/missions",
-            vec![("Host", host), ("Origin", ATTACKER), ("Content-Type", "text/plain;charset=UTF-8")],
+            vec![
+                ("Host", host),
+                ("Origin", ATTACKER),
+                ("Content-Type", "text/plain;charset=UTF-8"),
+            ],
             &mission,
             403,
             "attacker.example",
@@ -132,7 +142,10 @@ fn a_page_on_another_site_cannot_queue_stop_or_reset() {
             "a rebound Host posting JSON",
             "POST",
             "/missions",
-            vec![("Host", "attacker.example:7477"), ("Content-Type", "application/json")],
+            vec![
+                ("Host", "attacker.example:7477"),
+                ("Content-Type", "application/json"),
+            ],
             &mission,
             403,
             "attacker.example",
@@ -155,7 +168,11 @@ fn a_page_on_another_site_cannot_queue_stop_or_reset() {
     for (what, method, path, headers, body, status, message) in cases {
         let answer = send(&robot, method, path, &headers, body);
         assert_eq!(answer.status, status, "{what}: {answer:?}");
-        assert!(answer.error().contains(message), "{what}: {}", answer.error());
+        assert!(
+            answer.error().contains(message),
+            "{what}: {}",
+            answer.error()
+        );
         assert_eq!(answer.header("access-control-allow-origin"), None, "{what}");
     }
     // Nothing happened: no mission stored, no e-stop latched.
@@ -177,7 +194,13 @@ fn a_page_on_another_site_cannot_queue_stop_or_reset() {
     assert_eq!(answer.status, 200, "{answer:?}");
     for name in ["localhost", "127.0.0.1"] {
         let port = host.rsplit(':').next().unwrap();
-        let answer = send(&robot, "GET", "/status", &[("Host", &format!("{name}:{port}"))], "");
+        let answer = send(
+            &robot,
+            "GET",
+            "/status",
+            &[("Host", &format!("{name}:{port}"))],
+            "",
+        );
         assert_eq!(answer.status, 200, "{name}: {answer:?}");
     }
     // An allowed origin: its preflight is answered, its requests carry the CORS header.
@@ -225,7 +248,12 @@ fn after_a_crash_a_page_cannot_confirm_the_pose_and_start_the_robot() {
     let first = without_token(&db);
     for _ in 0..2 {
         assert_eq!(
-            first.post("/missions", Some(serde_json::from_str(&home_mission()).unwrap())).0,
+            first
+                .post(
+                    "/missions",
+                    Some(serde_json::from_str(&home_mission()).unwrap())
+                )
+                .0,
             201
         );
     }
@@ -243,7 +271,10 @@ fn after_a_crash_a_page_cannot_confirm_the_pose_and_start_the_robot() {
         vec![("Host", host.as_str()), ("Content-Type", "text/plain")],
     ] {
         let answer = send(&robot, "POST", "/pose/confirm", &headers, "");
-        assert!(matches!(answer.status, 403 | 415), "{headers:?}: {answer:?}");
+        assert!(
+            matches!(answer.status, 403 | 415),
+            "{headers:?}: {answer:?}"
+        );
     }
     // Still paused, nothing started, nothing moving.
     let status = robot.get("/status").1;
@@ -264,10 +295,22 @@ fn the_bearer_scheme_is_case_insensitive() {
     let host = own_host(&robot);
     for scheme in ["Bearer", "bearer", "BEARER"] {
         let auth = format!("{scheme} {TOKEN}");
-        let answer = send(&robot, "GET", "/status", &[("Host", &host), ("Authorization", &auth)], "");
+        let answer = send(
+            &robot,
+            "GET",
+            "/status",
+            &[("Host", &host), ("Authorization", &auth)],
+            "",
+        );
         assert_eq!(answer.status, 200, "{scheme}: {answer:?}");
     }
-    let answer = send(&robot, "GET", "/status", &[("Host", &host), ("Authorization", "Basic x")], "");
+    let answer = send(
+        &robot,
+        "GET",
+        "/status",
+        &[("Host", &host), ("Authorization", "Basic x")],
+        "",
+    );
     assert_eq!(answer.status, 401, "{answer:?}");
     assert!(matches!(answer.body, Value::Object(_)), "{answer:?}");
     assert_eq!(robot.stop(), Some(130));

@@ -159,8 +159,16 @@ mod tests {
     fn a_number_where_a_name_is_expected_is_the_wrong_shape_naming_the_field() {
         let e = parse::<WithEnum>(br#"{"level": 1}"#).unwrap_err();
         assert_eq!(e.status, StatusCode::UNPROCESSABLE_ENTITY, "{}", e.message);
-        assert!(e.message.contains("invalid request: `level`"), "{}", e.message);
-        assert!(parse::<WithEnum>(br#"{"level": "normal"}"#).unwrap().is_some());
+        assert!(
+            e.message.contains("invalid request: `level`"),
+            "{}",
+            e.message
+        );
+        assert!(
+            parse::<WithEnum>(br#"{"level": "normal"}"#)
+                .unwrap()
+                .is_some()
+        );
     }
 
     #[test]

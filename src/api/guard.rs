@@ -60,9 +60,13 @@ pub struct Gate {
 #[derive(Debug, PartialEq, Eq)]
 pub enum Verdict {
     /// Serve it; `cors` is the allowed foreign origin to name in the answer.
-    Pass { cors: Option<HeaderValue> },
+    Pass {
+        cors: Option<HeaderValue>,
+    },
     /// A CORS preflight from an allowed origin: answer it here.
-    Preflight { origin: HeaderValue },
+    Preflight {
+        origin: HeaderValue,
+    },
     Refuse(ApiError),
 }
 
@@ -80,7 +84,10 @@ pub fn host_name(authority: &str) -> Option<String> {
     let authority = authority.trim();
     let (host, port) = if authority.starts_with('[') {
         let (host, rest) = authority.split_at(authority.find(']')? + 1);
-        (host, rest.strip_prefix(':').or(rest.is_empty().then_some(""))?)
+        (
+            host,
+            rest.strip_prefix(':').or(rest.is_empty().then_some(""))?,
+        )
     } else {
         authority.split_once(':').unwrap_or((authority, ""))
     };
@@ -185,7 +192,8 @@ impl Gate {
             }
         }
         if let Some(authority) = uri.authority()
-            && let Some(refusal) = self.check_host("the request's authority", authority.as_str(), local)
+            && let Some(refusal) =
+                self.check_host("the request's authority", authority.as_str(), local)
         {
             return refusal;
         }
@@ -202,7 +210,10 @@ impl Gate {
                 return forbidden(format!(
                     "Origin `{}` may not use this API (allowed: the API's own origin{}; add others to api.allowed_origins)",
                     shown(origin),
-                    self.origins.iter().map(|o| format!(", {o}")).collect::<String>()
+                    self.origins
+                        .iter()
+                        .map(|o| format!(", {o}"))
+                        .collect::<String>()
                 ));
             }
             if method == Method::OPTIONS
@@ -336,7 +347,13 @@ mod tests {
     }
 
     fn judge(method: Method, pairs: &[(&str, &str)], body_empty: bool) -> Verdict {
-        loopback().judge(&method, &Uri::from_static("/missions"), &headers(pairs), body_empty, None)
+        loopback().judge(
+            &method,
+            &Uri::from_static("/missions"),
+            &headers(pairs),
+            body_empty,
+            None,
+        )
     }
 
     fn status(v: &Verdict) -> Option<StatusCode> {
@@ -361,7 +378,9 @@ mod tests {
     fn a_foreign_host_is_refused_on_reads_too() {
         let v = judge(Method::GET, &[("host", "attacker.example:7477")], true);
         assert_eq!(status(&v), Some(StatusCode::FORBIDDEN));
-        let Verdict::Refuse(e) = v else { unreachable!() };
+        let Verdict::Refuse(e) = v else {
+            unreachable!()
+        };
         assert!(e.message.contains("attacker.example"), "{}", e.message);
         for host in ["localhost:7477", "127.0.0.1", "[::1]:7477", "robot.local"] {
             assert_eq!(
@@ -375,9 +394,15 @@ mod tests {
         let local = Some("192.168.1.20:7477".parse().unwrap());
         let h = headers(&[("host", "192.168.1.20:7477")]);
         let uri = Uri::from_static("/status");
-        assert_eq!(any.judge(&Method::GET, &uri, &h, true, local), Verdict::Pass { cors: None });
+        assert_eq!(
+            any.judge(&Method::GET, &uri, &h, true, local),
+            Verdict::Pass { cors: None }
+        );
         let h = headers(&[("host", "attacker.example")]);
-        assert!(matches!(any.judge(&Method::GET, &uri, &h, true, local), Verdict::Refuse(_)));
+        assert!(matches!(
+            any.judge(&Method::GET, &uri, &h, true, local),
+            Verdict::Refuse(_)
+        ));
     }
 
     #[test]
@@ -408,9 +433,16 @@ mod tests {
         let v = judge(Method::POST, &[host], true);
         assert_eq!(status(&v), Some(StatusCode::FORBIDDEN));
         let ok = Verdict::Pass { cors: None };
-        assert_eq!(judge(Method::POST, &[host, ("x-bedside-client", "cli")], true), ok);
         assert_eq!(
-            judge(Method::POST, &[host, ("content-type", "Application/JSON; charset=utf-8")], false),
+            judge(Method::POST, &[host, ("x-bedside-client", "cli")], true),
+            ok
+        );
+        assert_eq!(
+            judge(
+                Method::POST,
+                &[host, ("content-type", "Application/JSON; charset=utf-8")],
+                false
+            ),
             ok
         );
     }
@@ -420,23 +452,38 @@ mod tests {
         let json = ("content-type", "application/json");
         let own = judge(
             Method::POST,
-            &[("host", "localhost:7477"), ("origin", "http://localhost:7477"), json],
+            &[
+                ("host", "localhost:7477"),
+                ("origin", "http://localhost:7477"),
+                json,
+            ],
             false,
         );
         assert_eq!(own, Verdict::Pass { cors: None });
         // Same host, another port: another origin (another web server on the machine).
         let other_port = judge(
             Method::POST,
-            &[("host", "localhost:7477"), ("origin", "http://localhost:3000"), json],
+            &[
+                ("host", "localhost:7477"),
+                ("origin", "http://localhost:3000"),
+                json,
+            ],
             false,
         );
         assert_eq!(status(&other_port), Some(StatusCode::FORBIDDEN));
         let listed = judge(
             Method::POST,
-            &[("host", "localhost:7477"), ("origin", "http://Tablet.local:8080"), json],
+            &[
+                ("host", "localhost:7477"),
+                ("origin", "http://Tablet.local:8080"),
+                json,
+            ],
             false,
         );
-        assert!(matches!(listed, Verdict::Pass { cors: Some(_) }), "{listed:?}");
+        assert!(
+            matches!(listed, Verdict::Pass { cors: Some(_) }),
+            "{listed:?}"
+        );
         assert_eq!(
             status(&judge(Method::GET, &[("origin", "null")], true)),
             Some(StatusCode::FORBIDDEN)
@@ -446,9 +493,17 @@ mod tests {
     #[test]
     fn preflights_are_answered_only_for_allowed_origins() {
         let ask = ("access-control-request-method", "POST");
-        let v = judge(Method::OPTIONS, &[("origin", "http://tablet.local:8080"), ask], true);
+        let v = judge(
+            Method::OPTIONS,
+            &[("origin", "http://tablet.local:8080"), ask],
+            true,
+        );
         assert!(matches!(v, Verdict::Preflight { .. }), "{v:?}");
-        let v = judge(Method::OPTIONS, &[("origin", "http://attacker.example"), ask], true);
+        let v = judge(
+            Method::OPTIONS,
+            &[("origin", "http://attacker.example"), ask],
+            true,
+        );
         assert_eq!(status(&v), Some(StatusCode::FORBIDDEN));
     }
 

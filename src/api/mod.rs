@@ -134,17 +134,51 @@ impl ApiSettings {
             }
         }
         let bounds: [Bound; 5] = [
-            ("api.max_body_bytes", self.max_body_bytes as u64, 64, 1024 * 1024, "bytes"),
+            (
+                "api.max_body_bytes",
+                self.max_body_bytes as u64,
+                64,
+                1024 * 1024,
+                "bytes",
+            ),
             // The CLI, a dashboard's stream and its requests need a few; more than the
             // descriptors a board has to spare would defeat the cap.
-            ("api.max_connections", self.max_connections as u64, 4, 4096, "connections"),
-            ("api.max_status_streams", self.max_status_streams as u64, 1, 256, "streams"),
-            ("api.header_read_timeout_ms", self.header_read_timeout_ms, 100, 600_000, "ms"),
-            ("api.body_read_timeout_ms", self.body_read_timeout_ms, 100, 600_000, "ms"),
+            (
+                "api.max_connections",
+                self.max_connections as u64,
+                4,
+                4096,
+                "connections",
+            ),
+            (
+                "api.max_status_streams",
+                self.max_status_streams as u64,
+                1,
+                256,
+                "streams",
+            ),
+            (
+                "api.header_read_timeout_ms",
+                self.header_read_timeout_ms,
+                100,
+                600_000,
+                "ms",
+            ),
+            (
+                "api.body_read_timeout_ms",
+                self.body_read_timeout_ms,
+                100,
+                600_000,
+                "ms",
+            ),
         ];
         for (key, value, lo, hi, unit) in bounds {
             if !(lo..=hi).contains(&value) {
-                c.invalid(key, value, format!("a whole number from {lo} to {hi} {unit}"));
+                c.invalid(
+                    key,
+                    value,
+                    format!("a whole number from {lo} to {hi} {unit}"),
+                );
             }
         }
         if self.max_status_streams >= self.max_connections {
@@ -164,7 +198,11 @@ impl ApiSettings {
         }
         for (i, origin) in self.allowed_origins.iter().enumerate() {
             if let Some(why) = guard::origin_refusal(origin) {
-                c.invalid(format!("api.allowed_origins[{i}]"), format!("{origin:?}"), why);
+                c.invalid(
+                    format!("api.allowed_origins[{i}]"),
+                    format!("{origin:?}"),
+                    why,
+                );
             }
         }
     }
@@ -271,6 +309,11 @@ pub fn router(mut state: ApiState, settings: &ApiSettings) -> Router {
         .layer(axum::middleware::from_fn_with_state(gate, guard::gate))
 }
 
+/// Connections the kernel queues for `accept`: a burst past it has its SYNs dropped and
+/// retried a second later by the peer. Queued connections cost no descriptor, and the server
+/// answers the ones past `api.max_connections` at once, so the queue can be deep.
+const LISTEN_BACKLOG: u32 = 1024;
+
 /// Binds the listen address (before anything is announced, so a busy port is an error at start).
 pub async fn bind(settings: &ApiSettings) -> std::io::Result<TcpListener> {
     let addr = settings.listen_addr().ok_or_else(|| {
@@ -279,17 +322,26 @@ pub async fn bind(settings: &ApiSettings) -> std::io::Result<TcpListener> {
             format!("api.listen = {:?} is not an address", settings.listen),
         )
     })?;
-    TcpListener::bind(addr).await
+    let socket = if addr.is_ipv4() {
+        tokio::net::TcpSocket::new_v4()?
+    } else {
+        tokio::net::TcpSocket::new_v6()?
+    };
+    // As `TcpListener::bind` does: a restart may bind while the last run's sockets linger.
+    socket.set_reuseaddr(true)?;
+    socket.bind(addr)?;
+    socket.listen(LISTEN_BACKLOG)
 }
 
-/// Serves until `shutdown` resolves, within the connection bounds of `settings` (`serve.rs`).
+/// Serves until `shutdown` resolves, within the connection bounds of `settings`, on a thread and
+/// runtime of its own so that no flood of connections can delay the control loop (`serve.rs`).
 pub fn serve(
     listener: TcpListener,
     router: Router,
     settings: &ApiSettings,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> impl std::future::Future<Output = std::io::Result<()>> + Send + 'static {
-    serve::serve(listener, router, settings.connection_limits(), shutdown)
+    serve::serve_apart(listener, router, settings.connection_limits(), shutdown)
 }
 
 #[cfg(test)]

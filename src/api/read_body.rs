@@ -72,7 +72,10 @@ pub async fn read_body(State(limits): State<BodyLimits>, request: Request, next:
         return too_large();
     }
     match tokio::time::timeout(limits.timeout, collect(body, limits.max_bytes)).await {
-        Ok(Ok(bytes)) => next.run(Request::from_parts(parts, Body::from(bytes))).await,
+        Ok(Ok(bytes)) => {
+            next.run(Request::from_parts(parts, Body::from(bytes)))
+                .await
+        }
         Ok(Err(Unread::TooLarge)) => too_large(),
         Ok(Err(Unread::Broken(why))) => closing(ApiError::new(
             StatusCode::BAD_REQUEST,

@@ -16,6 +16,13 @@
 //!   and again; the loop waits [`ACCEPT_BACKOFF`] after such an error instead of spinning.
 //! * **Stop**: on `shutdown` it stops accepting, asks each connection to finish its request and
 //!   close, and after [`SHUTDOWN_GRACE`] drops the rest (a status stream never ends by itself).
+//! * **A runtime of its own** ([`serve_apart`]): the server runs on a single-threaded tokio
+//!   runtime on its own thread, not on the robot's. A tokio worker busy with ready tasks polls
+//!   its timers only every few dozen task polls; under a flood the accept loop is always ready,
+//!   and on the robot's runtime that delayed the control loop's tick by 100 ms and more (a
+//!   stale-sample fault, measured in `tests/api_connections.rs`). Apart, a flood costs the
+//!   control loop only what the OS scheduler gives the API thread. The handlers reach the robot
+//!   through its actors' channels, which work across runtimes.
 
 use super::guard::LocalAddr;
 use axum::Router;
@@ -68,6 +75,37 @@ fn only_that_connection(error: &std::io::Error) -> bool {
     )
 }
 
+/// [`serve`] on a thread and tokio runtime of its own; the returned future ends when it does.
+pub fn serve_apart(
+    listener: TcpListener,
+    router: Router,
+    limits: ConnectionLimits,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> impl Future<Output = std::io::Result<()>> + Send + 'static {
+    async move {
+        // The listener moves to the new runtime's reactor.
+        let listener = listener.into_std()?;
+        let (done, result) = tokio::sync::oneshot::channel();
+        std::thread::Builder::new()
+            .name("bedside-api".into())
+            .spawn(move || {
+                let served = tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .build()
+                    .and_then(|runtime| {
+                        runtime.block_on(async {
+                            let listener = TcpListener::from_std(listener)?;
+                            serve(listener, router, limits, shutdown).await
+                        })
+                    });
+                let _ = done.send(served);
+            })?;
+        result
+            .await
+            .unwrap_or_else(|_| Err(std::io::Error::other("the API's thread ended abruptly")))
+    }
+}
+
 /// Serves `router` on `listener` until `shutdown` resolves.
 pub async fn serve(
     listener: TcpListener,
@@ -98,21 +136,26 @@ pub async fn serve(
                 }
             },
         };
+        while connections.try_join_next().is_some() {}
         if connections.len() >= limits.max_connections {
-            // Best effort and never a wait: the peer gets the 503 or just the close.
+            // Best effort and never a wait: the peer gets the 503 or just the close. Then the
+            // other tasks and the timers get their turn before the next accept.
             let _ = stream.try_write(&busy);
+            drop(stream);
+            tokio::task::yield_now().await;
             continue;
         }
         let local = stream.local_addr().ok();
-        let service = router.clone().map_request(move |mut request: Request<Incoming>| {
-            if let Some(local) = local {
-                request.extensions_mut().insert(LocalAddr(local));
-            }
-            request
-        });
-        let connection = graceful.watch(
-            http.serve_connection(TokioIo::new(stream), TowerToHyperService::new(service)),
-        );
+        let service = router
+            .clone()
+            .map_request(move |mut request: Request<Incoming>| {
+                if let Some(local) = local {
+                    request.extensions_mut().insert(LocalAddr(local));
+                }
+                request
+            });
+        let connection = graceful
+            .watch(http.serve_connection(TokioIo::new(stream), TowerToHyperService::new(service)));
         connections.spawn(async move {
             if let Err(e) = connection.await {
                 tracing::debug!(error = %e, "API connection ended with an error");
@@ -142,9 +185,17 @@ mod tests {
         let answer = String::from_utf8(busy_answer(64)).unwrap();
         let (head, body) = answer.split_once("\r\n\r\n").unwrap();
         assert!(head.starts_with("HTTP/1.1 503 "), "{head}");
-        assert!(head.contains(&format!("content-length: {}", body.len())), "{head}");
+        assert!(
+            head.contains(&format!("content-length: {}", body.len())),
+            "{head}"
+        );
         let error: serde_json::Value = serde_json::from_str(body).unwrap();
-        assert!(error["error"].as_str().unwrap().contains("api.max_connections"));
+        assert!(
+            error["error"]
+                .as_str()
+                .unwrap()
+                .contains("api.max_connections")
+        );
     }
 
     #[test]

@@ -225,12 +225,16 @@ impl Feed {
 pub async fn stream(
     State(api): State<ApiState>,
 ) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ApiError> {
-    let slot = api.status_streams.clone().try_acquire_owned().map_err(|_| {
-        ApiError::new(
-            axum::http::StatusCode::SERVICE_UNAVAILABLE,
-            "as many status streams are open as api.max_status_streams allows; try again later",
-        )
-    })?;
+    let slot = api
+        .status_streams
+        .clone()
+        .try_acquire_owned()
+        .map_err(|_| {
+            ApiError::new(
+                axum::http::StatusCode::SERVICE_UNAVAILABLE,
+                "as many status streams are open as api.max_status_streams allows; try again later",
+            )
+        })?;
     let feed = Feed {
         _slot: slot,
         missions: api.missions.subscribe(),

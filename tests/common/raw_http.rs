@@ -56,36 +56,72 @@ impl Answer {
 
 /// Parses what a server sent on a connection it then closed.
 pub fn parse(raw: &[u8]) -> Answer {
+    try_parse(raw)
+        .unwrap_or_else(|| panic!("no complete answer: {:?}", String::from_utf8_lossy(raw)))
+}
+
+/// [`parse`], `None` for what is not a complete answer.
+pub fn try_parse(raw: &[u8]) -> Option<Answer> {
     let text = String::from_utf8_lossy(raw);
-    let (head, body) = text
-        .split_once("\r\n\r\n")
-        .unwrap_or_else(|| panic!("no complete answer: {text:?}"));
+    let (head, body) = text.split_once("\r\n\r\n")?;
     let mut lines = head.lines();
     let status = lines
         .next()
         .and_then(|l| l.split(' ').nth(1))
-        .and_then(|s| s.parse().ok())
-        .unwrap_or_else(|| panic!("no status line: {head:?}"));
+        .and_then(|s| s.parse().ok())?;
     let headers = lines
         .filter_map(|l| l.split_once(':'))
         .map(|(n, v)| (n.trim().to_ascii_lowercase(), v.trim().to_string()))
         .collect();
     let body = serde_json::from_str(body).unwrap_or_else(|_| Value::String(body.to_string()));
-    Answer {
+    Some(Answer {
         status,
         headers,
         body,
-    }
+    })
 }
 
 /// Sends `request` and reads the answer to the end of the connection.
 pub fn send(base: &str, request: &[u8]) -> Answer {
-    let mut stream = TcpStream::connect(address(base)).expect("connects");
-    stream
-        .set_read_timeout(Some(Duration::from_secs(20)))
-        .expect("read timeout");
-    stream.write_all(request).expect("request written");
+    try_send(base, request).unwrap_or_else(|e| panic!("{base}: {e}"))
+}
+
+/// [`send`], with a failure to connect, write or read (a server shedding load resets
+/// connections) as an error.
+pub fn try_send(base: &str, request: &[u8]) -> std::io::Result<Answer> {
+    let mut stream = TcpStream::connect(address(base))?;
+    stream.set_read_timeout(Some(Duration::from_secs(20)))?;
+    stream.write_all(request)?;
     let mut raw = Vec::new();
-    stream.read_to_end(&mut raw).expect("answer read");
-    parse(&raw)
+    stream.read_to_end(&mut raw)?;
+    try_parse(&raw).ok_or_else(|| {
+        std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("no complete answer: {:?}", String::from_utf8_lossy(&raw)),
+        )
+    })
+}
+
+/// Whether the server closes `stream` (end of file or a reset) before `patience` runs out;
+/// whatever it sends first is read and dropped.
+pub fn closed_by_server(stream: &mut TcpStream, patience: Duration) -> bool {
+    stream
+        .set_read_timeout(Some(patience))
+        .expect("read timeout");
+    let mut buf = [0u8; 1024];
+    loop {
+        match stream.read(&mut buf) {
+            Ok(0) => return true,
+            Ok(_) => continue,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) =>
+            {
+                return false;
+            }
+            Err(_) => return true,
+        }
+    }
 }
