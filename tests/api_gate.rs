@@ -315,3 +315,50 @@ fn the_bearer_scheme_is_case_insensitive() {
     assert!(matches!(answer.body, Value::Object(_)), "{answer:?}");
     assert_eq!(robot.stop(), Some(130));
 }
+
+/// Every client command goes through the gate unchanged for the user: each POST the CLI makes
+/// (with a body and without) is accepted, against a robot with a token.
+#[test]
+fn every_client_command_still_works_through_the_gate() {
+    use common::cli::{bedside_with_env, text};
+    let dir = tempfile::tempdir().unwrap();
+    let robot = Runtime::start("[missions]\nconfirm = \"call\"\n", &dir.path().join("m.db"));
+    let api = own_host(&robot);
+    let env = [("BEDSIDE__API__TOKEN", TOKEN)];
+    let run = |args: &[&str]| {
+        let mut all = args.to_vec();
+        all.extend(["--api", &api]);
+        let out = bedside_with_env(&all, &env);
+        assert!(out.status.success(), "{args:?}: {}", text(&out));
+        text(&out)
+    };
+    run(&["queue", "pause", "--reason", "testing the CLI"]);
+    run(&[
+        "mission", "add", "fetch", "--item", "water", "--from", "fridge",
+    ]);
+    run(&["mission", "add", "home", "--urgent"]);
+    run(&["mission", "list"]);
+    run(&["mission", "show", "1"]);
+    run(&["mission", "cancel", "2"]);
+    run(&["mission", "clear"]);
+    run(&["queue", "resume"]);
+    robot.wait_for("/status", LONG, |s| s["active"]["state"]["step"] == 1);
+    run(&["mission", "confirm", "1"]);
+    run(&["status"]);
+    run(&["estop", "--reason", "testing the CLI"]);
+    let status = robot.get("/status").1;
+    assert!(status["fault"].is_object(), "{status:#}");
+    run(&["reset"]);
+    run(&["pose", "confirm"]);
+    // These two may be refused for the robot's state (409), never by the gate.
+    for args in [["at-home", "--api", &api], ["release", "--api", &api]] {
+        let said = text(&bedside_with_env(&args, &env));
+        assert!(
+            !said.contains("403") && !said.contains("415"),
+            "{args:?}: {said}"
+        );
+    }
+    let status = robot.get("/status").1;
+    assert!(status["fault"].is_null(), "{status:#}");
+    assert_eq!(robot.stop(), Some(130));
+}
