@@ -76,34 +76,32 @@ fn only_that_connection(error: &std::io::Error) -> bool {
 }
 
 /// [`serve`] on a thread and tokio runtime of its own; the returned future ends when it does.
-pub fn serve_apart(
+pub async fn serve_apart(
     listener: TcpListener,
     router: Router,
     limits: ConnectionLimits,
     shutdown: impl Future<Output = ()> + Send + 'static,
-) -> impl Future<Output = std::io::Result<()>> + Send + 'static {
-    async move {
-        // The listener moves to the new runtime's reactor.
-        let listener = listener.into_std()?;
-        let (done, result) = tokio::sync::oneshot::channel();
-        std::thread::Builder::new()
-            .name("bedside-api".into())
-            .spawn(move || {
-                let served = tokio::runtime::Builder::new_current_thread()
-                    .enable_all()
-                    .build()
-                    .and_then(|runtime| {
-                        runtime.block_on(async {
-                            let listener = TcpListener::from_std(listener)?;
-                            serve(listener, router, limits, shutdown).await
-                        })
-                    });
-                let _ = done.send(served);
-            })?;
-        result
-            .await
-            .unwrap_or_else(|_| Err(std::io::Error::other("the API's thread ended abruptly")))
-    }
+) -> std::io::Result<()> {
+    // The listener moves to the new runtime's reactor.
+    let listener = listener.into_std()?;
+    let (done, result) = tokio::sync::oneshot::channel();
+    std::thread::Builder::new()
+        .name("bedside-api".into())
+        .spawn(move || {
+            let served = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+                .and_then(|runtime| {
+                    runtime.block_on(async {
+                        let listener = TcpListener::from_std(listener)?;
+                        serve(listener, router, limits, shutdown).await
+                    })
+                });
+            let _ = done.send(served);
+        })?;
+    result
+        .await
+        .unwrap_or_else(|_| Err(std::io::Error::other("the API's thread ended abruptly")))
 }
 
 /// Serves `router` on `listener` until `shutdown` resolves.
