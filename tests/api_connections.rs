@@ -17,8 +17,9 @@ use std::net::TcpStream;
 use std::time::{Duration, Instant};
 
 /// How long a test waits for the server to close a connection: far past any timeout configured
-/// here, so only a server that never closes fails.
-const PATIENCE: Duration = Duration::from_secs(30);
+/// here (at most 2 s), so only a server that does not close them by itself fails; and below
+/// hyper's own default of 30 s, which is not this server's bound.
+const PATIENCE: Duration = Duration::from_secs(15);
 const LONG: Duration = Duration::from_secs(180);
 
 fn start(api: &str) -> (Runtime, tempfile::TempDir) {
@@ -193,8 +194,8 @@ fn half_sent_requests_and_idle_connections_are_closed_by_the_server() {
 /// once and closed at once (half of them with a whole request), until the mission is done and
 /// at least `FLOOD_AT_LEAST` connections were made.
 const HELD: usize = 32;
-const BURST: usize = 1000;
-const FLOOD_AT_LEAST: usize = 8000;
+const BURST: usize = 8000;
+const FLOOD_AT_LEAST: usize = 16000;
 
 #[test]
 fn a_flood_of_connections_does_not_stall_the_default_control_loop() {
