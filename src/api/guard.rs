@@ -124,7 +124,11 @@ fn media_type(value: &HeaderValue) -> String {
 
 /// Shows a header value in an error message: as text, cut short, control characters escaped.
 fn shown(value: &HeaderValue) -> String {
-    let text = String::from_utf8_lossy(value.as_bytes());
+    shown_text(&String::from_utf8_lossy(value.as_bytes()))
+}
+
+/// [`shown`] for text.
+fn shown_text(text: &str) -> String {
     let mut out: String = text.chars().take(80).flat_map(char::escape_debug).collect();
     if text.chars().count() > 80 {
         out.push('…');
@@ -158,7 +162,9 @@ impl Gate {
     }
 
     fn host_allowed(&self, host: &str, local: Option<SocketAddr>) -> bool {
-        self.hosts.iter().any(|h| h == host) || local.is_some_and(|l| host_of_ip(l.ip()) == host)
+        // A dual-stack listener sees an IPv4 peer's connection arrive at `::ffff:a.b.c.d`.
+        self.hosts.iter().any(|h| h == host)
+            || local.is_some_and(|l| host_of_ip(l.ip().to_canonical()) == host)
     }
 
     fn check_host(&self, what: &str, value: &str, local: Option<SocketAddr>) -> Option<Verdict> {
@@ -166,7 +172,7 @@ impl Gate {
         (!allowed).then(|| {
             forbidden(format!(
                 "{what} `{}` is not a name this robot's API is reached by (allowed: {}; add others to api.allowed_hosts)",
-                value.chars().take(80).flat_map(char::escape_debug).collect::<String>(),
+                shown_text(value),
                 self.hosts.join(", ")
             ))
         })

@@ -1,5 +1,6 @@
-//! The local HTTP/JSON API (axum, on the runtime's tokio): missions, the queue, the pose, safety
-//! and a status stream, all through the actors' handles — the API holds no state of its own.
+//! The local HTTP/JSON API (axum's router, served by hyper on a tokio runtime of its own):
+//! missions, the queue, the pose, safety and a status stream, all through the actors' handles —
+//! the API holds no state of its own.
 //!
 //! It listens on 127.0.0.1 by default. Any other address needs a bearer token (`api.token`, or
 //! `BEDSIDE__API__TOKEN` in the environment); without one the configuration is refused and the
