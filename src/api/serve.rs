@@ -19,10 +19,11 @@
 //! * **A runtime of its own** ([`serve_apart`]): the server runs on a single-threaded tokio
 //!   runtime on its own thread, not on the robot's. A tokio worker busy with ready tasks polls
 //!   its timers only every few dozen task polls; under a flood the accept loop is always ready,
-//!   and on the robot's runtime that delayed the control loop's tick by 100 ms and more (a
-//!   stale-sample fault, measured in `tests/api_connections.rs`). Apart, a flood costs the
-//!   control loop only what the OS scheduler gives the API thread. The handlers reach the robot
-//!   through its actors' channels, which work across runtimes.
+//!   and on the robot's runtime, on a busy machine, that kept the control loop's tick 110 ms
+//!   late (a stale-sample fault; the figures are in the book's HTTP API page, from
+//!   `tests/api_connections.rs`). Apart, a flood costs the control loop only what the OS
+//!   scheduler gives the API thread. The handlers reach the robot through its actors'
+//!   channels, which work across runtimes.
 
 use super::guard::LocalAddr;
 use axum::Router;
