@@ -16,7 +16,7 @@
 
 mod auth;
 mod error;
-pub mod guard;
+mod guard;
 mod missions;
 mod read_body;
 mod serve;
