@@ -61,6 +61,13 @@ pub fn parse<T: DeserializeOwned>(body: &[u8]) -> Result<Option<T>, ApiError> {
     if body.iter().all(u8::is_ascii_whitespace) {
         return Ok(None);
     }
+    serde_json::from_slice::<UniqueKeys>(body).map_err(|e| match e.classify() {
+        serde_json::error::Category::Data => ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            format!("invalid request: {e}"),
+        ),
+        _ => ApiError::new(StatusCode::BAD_REQUEST, format!("malformed JSON: {e}")),
+    })?;
     let value: serde_json::Value = serde_json::from_slice(body)
         .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, format!("malformed JSON: {e}")))?;
     serde_path_to_error::deserialize(value)
@@ -74,6 +81,64 @@ pub fn parse<T: DeserializeOwned>(body: &[u8]) -> Result<Option<T>, ApiError> {
             };
             ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, message)
         })
+}
+
+/// Any JSON document in which no object names a key twice. `{"mission": a, "mission": b}` is
+/// well-formed JSON whose meaning depends on the parser (RFC 8259 §4: "the behavior of software
+/// that receives such an object is unpredictable"); reading it through a `Value` would silently
+/// keep the last one, so it is refused instead of guessed.
+struct UniqueKeys;
+
+impl<'de> serde::Deserialize<'de> for UniqueKeys {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        d.deserialize_any(UniqueKeys)
+    }
+}
+
+impl<'de> serde::de::Visitor<'de> for UniqueKeys {
+    type Value = UniqueKeys;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str("any JSON value")
+    }
+
+    fn visit_bool<E>(self, _: bool) -> Result<Self, E> {
+        Ok(self)
+    }
+    fn visit_i64<E>(self, _: i64) -> Result<Self, E> {
+        Ok(self)
+    }
+    fn visit_u64<E>(self, _: u64) -> Result<Self, E> {
+        Ok(self)
+    }
+    fn visit_f64<E>(self, _: f64) -> Result<Self, E> {
+        Ok(self)
+    }
+    fn visit_str<E>(self, _: &str) -> Result<Self, E> {
+        Ok(self)
+    }
+    fn visit_unit<E>(self) -> Result<Self, E> {
+        Ok(self)
+    }
+
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<Self, A::Error> {
+        while seq.next_element::<UniqueKeys>()?.is_some() {}
+        Ok(self)
+    }
+
+    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> Result<Self, A::Error> {
+        let mut seen = std::collections::HashSet::new();
+        while let Some(key) = map.next_key::<String>()? {
+            if !seen.insert(key.clone()) {
+                return Err(serde::de::Error::custom(format!(
+                    "the key `{}` appears twice in one object",
+                    bedside_runtime::text::Escaped(&key)
+                )));
+            }
+            map.next_value::<UniqueKeys>()?;
+        }
+        Ok(self)
+    }
 }
 
 /// Middleware, innermost: an error answer that is not JSON (a rejection axum produces before a
@@ -170,6 +235,18 @@ mod tests {
                 .unwrap()
                 .is_some()
         );
+    }
+
+    #[test]
+    fn a_key_given_twice_is_refused_not_guessed() {
+        let e = parse::<Thing>(br#"{"n": 1, "n": 2}"#).unwrap_err();
+        assert_eq!(e.status, StatusCode::UNPROCESSABLE_ENTITY, "{}", e.message);
+        assert!(e.message.contains("`n` appears twice"), "{}", e.message);
+        let nested = parse::<serde_json::Value>(br#"{"a": [{"b": 1, "b": 1}]}"#).unwrap_err();
+        assert_eq!(nested.status, StatusCode::UNPROCESSABLE_ENTITY);
+        assert!(parse::<serde_json::Value>(br#"{"a": {"b": 1}, "b": {"a": 1}}"#).is_ok());
+        let bad = parse::<Thing>(br#"{"n": 1,"#).unwrap_err();
+        assert_eq!(bad.status, StatusCode::BAD_REQUEST, "{}", bad.message);
     }
 
     #[test]
