@@ -14,22 +14,12 @@
 //! PROPTEST_CASES=100000 cargo test --release --test config_fuzz
 //! ```
 
-use bedside::settings::{BedsideSettings, ConfigError, DEFAULT_TOML};
-use config::Environment;
-use proptest::prelude::*;
-use std::io::Write as _;
+mod common;
 
-fn load(toml: &str) -> Result<BedsideSettings, ConfigError> {
-    let mut file = tempfile::Builder::new()
-        .suffix(".toml")
-        .tempfile()
-        .expect("temp file");
-    file.write_all(toml.as_bytes()).expect("write profile");
-    BedsideSettings::load_with_env(
-        &[file.path().to_path_buf()],
-        Environment::with_prefix("BEDSIDE_FUZZ_TEST_NONE"),
-    )
-}
+use bedside::settings::{ConfigError, DEFAULT_TOML};
+use proptest::prelude::*;
+
+use common::load_profile as load;
 
 /// The refusal names something to fix: a key, a section, or the place in the file.
 fn assert_names_a_key(toml: &str, e: &ConfigError) {

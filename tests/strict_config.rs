@@ -1,22 +1,11 @@
 //! Strict configuration (issue 14, items 3, 8, 9 and 11), in process: each case the issue found
 //! passing or misreported is refused with the key as the user wrote it.
 
-use bedside::settings::{BedsideSettings, ConfigError};
-use config::Environment;
-use std::io::Write as _;
+mod common;
 
-/// Loads `toml` as a profile over the defaults (no environment).
-fn load(toml: &str) -> Result<BedsideSettings, ConfigError> {
-    let mut file = tempfile::Builder::new()
-        .suffix(".toml")
-        .tempfile()
-        .expect("temp file");
-    file.write_all(toml.as_bytes()).expect("write profile");
-    BedsideSettings::load_with_env(
-        &[file.path().to_path_buf()],
-        Environment::with_prefix("BEDSIDE_STRICT_TEST_NONE"),
-    )
-}
+use bedside::settings::ConfigError;
+
+use common::load_profile as load;
 
 fn refusal(toml: &str) -> String {
     match load(toml) {

@@ -36,34 +36,9 @@ from pathlib import Path
 #: The header the CLI sends on every POST; a browser cannot send it cross-site without a preflight.
 CLIENT_HEADER = "X-Bedside-Client"
 
-#: Quick places around the default hall so missions take seconds; no startup missions.
-PROFILE = """
-[watchdog]
-stale_after_periods = 2
-
-[controller]
-max_speed_mm_s = 450.0
-accel_mm_s2 = 900.0
-
-[places]
-home = { x_mm = 700.0, y_mm = 700.0, heading_deg = 180.0 }
-fridge = { x_mm = 700.0, y_mm = 1700.0, heading_deg = 90.0 }
-shelf = { x_mm = 1700.0, y_mm = 1700.0, heading_deg = 90.0 }
-bedside = { x_mm = 1700.0, y_mm = 700.0, heading_deg = 0.0 }
-door = { x_mm = 2600.0, y_mm = 500.0, heading_deg = -90.0 }
-
-[routes]
-waypoints = { hall = { x_mm = 1200.0, y_mm = 1200.0 } }
-
-[missions]
-startup = []
-load_dwell_ms = 300
-home_every_missions = 0
-home_after_odometry_mm = 0.0
-
-[api]
-listen = "127.0.0.1:0"
-"""
+#: The whole-system tests' profile: quick places around the default hall, so missions take
+#: seconds; no startup missions; the API on a free loopback port. The watchdog keeps its defaults.
+PROFILE = (Path(__file__).resolve().parent.parent / "tests/data/quick-room.toml").read_text()
 
 READY = "api: listening on "
 

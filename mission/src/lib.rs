@@ -22,6 +22,8 @@ mod runner;
 pub mod safety;
 pub mod settings;
 pub mod store;
+#[cfg(test)]
+mod testing;
 
 pub use book::{MissionRecord, OffTargetDrive};
 pub use drive::Drive;

@@ -462,20 +462,7 @@ mod tests {
     }
 
     fn bounds() -> RoomBounds {
-        RoomBounds {
-            room: bedside_runtime::settings::RoomSettings {
-                width_mm: 5000.0,
-                depth_mm: 4000.0,
-                obstacles: vec![bedside_runtime::settings::ObstacleSettings {
-                    name: "bed".into(),
-                    x_min_mm: 3600.0,
-                    y_min_mm: 0.0,
-                    x_max_mm: 5000.0,
-                    y_max_mm: 2100.0,
-                }],
-            },
-            body_radius_mm: 380.0,
-        }
+        crate::testing::default_bounds()
     }
 
     fn go_to(x_mm: f64, y_mm: f64, heading_deg: f64) -> Mission {

@@ -438,17 +438,7 @@ mod tests {
                 y_mm: 1000.0,
             },
         );
-        let room = RoomSettings {
-            width_mm: 5000.0,
-            depth_mm: 4000.0,
-            obstacles: vec![bedside_runtime::settings::ObstacleSettings {
-                name: "bed".into(),
-                x_min_mm: 3600.0,
-                y_min_mm: 0.0,
-                x_max_mm: 5000.0,
-                y_max_mm: 2100.0,
-            }],
-        };
+        let room = crate::testing::default_room();
         let mut c = Checker::new();
         r.check(&places(), &room, 380.0, &mut c);
         let keys: Vec<_> = c.issues().iter().map(|i| i.key.clone()).collect();

@@ -14,6 +14,21 @@ use bedside_runtime::settings::PlaceSettings;
 use bedside_sim::SimHandle;
 use tokio::sync::broadcast;
 
+/// Loads `toml` as a profile over the built-in defaults, as `--config FILE` does, with no
+/// environment overrides (a prefix no variable has).
+pub fn load_profile(toml: &str) -> Result<BedsideSettings, bedside::ConfigError> {
+    use std::io::Write as _;
+    let mut file = tempfile::Builder::new()
+        .suffix(".toml")
+        .tempfile()
+        .expect("temp file");
+    file.write_all(toml.as_bytes()).expect("write profile");
+    BedsideSettings::load_with_env(
+        &[file.path().to_path_buf()],
+        config::Environment::with_prefix("BEDSIDE_HERMETIC_TEST_NONE"),
+    )
+}
+
 /// The built-in defaults with no environment overrides and no startup missions.
 pub fn config() -> BedsideSettings {
     let mut config = bedside::bench::hermetic_defaults().expect("the defaults are valid");

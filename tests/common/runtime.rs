@@ -12,39 +12,15 @@ use std::time::{Duration, Instant};
 
 pub const TOKEN: &str = "test-token-7f3a";
 
-/// Places close together and a quick robot, so real-time missions take seconds. The defaults'
-/// legs and the `hall` waypoint stay; the places move around it.
-///
-/// The watchdog's stale bound is widened to 6 periods: these tests share two cores with
-/// compilers, and a process descheduled for 100 ms is not what they are about (the stale-sample
-/// stop itself is tested on the paused clock in `tests/faults.rs`).
-pub const PROFILE: &str = r#"
-[watchdog]
-stale_after_periods = 6
-
-[controller]
-max_speed_mm_s = 450.0
-accel_mm_s2 = 900.0
-
-[places]
-home = { x_mm = 700.0, y_mm = 700.0, heading_deg = 180.0 }
-fridge = { x_mm = 700.0, y_mm = 1700.0, heading_deg = 90.0 }
-shelf = { x_mm = 1700.0, y_mm = 1700.0, heading_deg = 90.0 }
-bedside = { x_mm = 1700.0, y_mm = 700.0, heading_deg = 0.0 }
-door = { x_mm = 2600.0, y_mm = 500.0, heading_deg = -90.0 }
-
-[routes]
-waypoints = { hall = { x_mm = 1200.0, y_mm = 1200.0 } }
-
-[missions]
-startup = []
-load_dwell_ms = 300
-home_every_missions = 0
-home_after_odometry_mm = 0.0
-
-[api]
-listen = "127.0.0.1:0"
-"#;
+/// `tests/data/quick-room.toml` (places close together and a quick robot, so real-time missions
+/// take seconds; also the black-box probe's profile) with the watchdog's stale bound widened to 6
+/// periods: these tests share two cores with compilers, and a process descheduled for 100 ms is
+/// not what they are about (the stale-sample stop itself is tested on the paused clock in
+/// `tests/faults.rs`).
+pub const PROFILE: &str = concat!(
+    include_str!("../data/quick-room.toml"),
+    "\n[watchdog]\nstale_after_periods = 6\n"
+);
 
 /// A running runtime.
 pub struct Runtime {
