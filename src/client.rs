@@ -29,6 +29,25 @@ pub enum ClientError {
 /// What the CLI says it is in `X-Bedside-Client` (the server reads only that the header is there).
 const CLIENT_NAME: &str = concat!("bedside-cli/", env!("CARGO_PKG_VERSION"));
 
+impl ClientError {
+    /// The request cannot have reached the runtime: nothing listens there, or the name does not
+    /// resolve. A retry of a submission is pointless then (nothing can have been stored), and
+    /// "the connection dropped" would not be true.
+    pub fn never_sent(&self) -> bool {
+        match self {
+            ClientError::Unreachable { source, .. } => match source {
+                ureq::Error::HostNotFound | ureq::Error::ConnectionFailed => true,
+                ureq::Error::Io(e) => matches!(
+                    e.kind(),
+                    std::io::ErrorKind::ConnectionRefused | std::io::ErrorKind::AddrNotAvailable
+                ),
+                _ => false,
+            },
+            _ => false,
+        }
+    }
+}
+
 pub struct Client {
     agent: ureq::Agent,
     base: String,

@@ -57,6 +57,9 @@ fn state_cell(state: &MissionState) -> String {
 
 /// Renders the table.
 pub fn render(reports: &[MissionReport]) -> String {
+    if reports.is_empty() {
+        return "no missions in this run\n".into();
+    }
     let mut out = String::new();
     out.push_str(&format!(
         "{:<4} {:<36} {:<25} {:<25} {:<25} {:<18} {}\n",
@@ -203,5 +206,10 @@ mod tests {
             table.contains("drive to home ended off target: 4.0 mm"),
             "{table}"
         );
+    }
+
+    #[test]
+    fn a_run_without_missions_says_so_instead_of_a_bare_header() {
+        assert_eq!(render(&[]), "no missions in this run\n");
     }
 }

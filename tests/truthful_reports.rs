@@ -122,3 +122,19 @@ fn mission_add_retries_a_dropped_connection_once_with_the_same_key() {
         "the retry carries the same key:\n{second}"
     );
 }
+
+/// Where nothing listens the submission cannot have been stored: one attempt, and the error says
+/// the runtime is unreachable rather than that a connection dropped.
+#[test]
+fn mission_add_does_not_retry_where_nothing_listens() {
+    // A port that was free a moment ago: bound, then released.
+    let address = {
+        let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        listener.local_addr().unwrap().to_string()
+    };
+    let out = bedside_with_env(&["mission", "add", "home", "--api", &address], &[]);
+    let all = text(&out);
+    assert_eq!(out.status.code(), Some(1), "{all}");
+    assert!(all.contains("cannot reach the runtime"), "{all}");
+    assert!(!all.contains("asking again"), "{all}");
+}

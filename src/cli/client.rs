@@ -228,7 +228,9 @@ fn submit_once(client: &Client, body: &Value) -> Result<Value, ClientError> {
     let key = idempotency_key();
     let headers = [("Idempotency-Key", key.as_str())];
     match client.post_with_headers("/missions", Some(body), &headers) {
-        Err(ClientError::Unreachable { .. } | ClientError::Unreadable(_)) => {
+        Err(e @ (ClientError::Unreachable { .. } | ClientError::Unreadable(_)))
+            if !e.never_sent() =>
+        {
             eprintln!("bedside: the connection dropped; asking again with the same key");
             client.post_with_headers("/missions", Some(body), &headers)
         }
