@@ -213,7 +213,7 @@ async fn inject_mid_drive(
     let mut events = robot.missions.subscribe();
     let id = robot
         .missions
-        .submit(go_to(place(4000.0, 700.0, 0.0)))
+        .submit(go_to(place(3200.0, 700.0, 0.0)))
         .await
         .unwrap();
     tokio::select! {
