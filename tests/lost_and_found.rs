@@ -127,10 +127,10 @@ async fn after_wheel_slip_the_home_fix_brings_odometry_back_within_10_mm_and_hal
     assert_eq!(robot.odometer.estimate().distance_since_fix_mm, 0.0);
 }
 
-#[tokio::test(start_paused = true)]
-async fn a_box_in_front_of_a_wall_rejects_the_fix_and_the_robot_is_lost() {
+/// The defaults with a laundry basket 200 mm out from the x = 0 wall, in front of both forward
+/// sensors at home: the home fix sees it instead of the wall, and is rejected.
+fn basket_before_the_wall() -> bedside::BedsideSettings {
     let mut config = config();
-    // 200 mm out from the x = 0 wall, in front of both forward sensors at home.
     config.sim.as_mut().unwrap().boxes.push(BoxSettings {
         name: "laundry basket".into(),
         x_min_mm: 0.0,
@@ -138,6 +138,12 @@ async fn a_box_in_front_of_a_wall_rejects_the_fix_and_the_robot_is_lost() {
         x_max_mm: 200.0,
         y_max_mm: 1100.0,
     });
+    config
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_box_in_front_of_a_wall_rejects_the_fix_and_the_robot_is_lost() {
+    let config = basket_before_the_wall();
     let (robot, sim) = start(&config).await;
     let before = sim.true_pose();
     let (home, _) = run_mission(&robot, Mission::Home).await;
@@ -266,14 +272,7 @@ async fn releasing_the_dead_man_mid_drive_stops_the_robot_within_one_sample() {
 /// the queue's pause: the status lists all three.
 #[tokio::test(start_paused = true)]
 async fn a_fault_over_a_lost_robot_shows_the_fault_the_lost_pose_and_the_pause() {
-    let mut config = config();
-    config.sim.as_mut().unwrap().boxes.push(BoxSettings {
-        name: "laundry basket".into(),
-        x_min_mm: 0.0,
-        y_min_mm: 300.0,
-        x_max_mm: 200.0,
-        y_max_mm: 1100.0,
-    });
+    let config = basket_before_the_wall();
     let (robot, _sim) = start(&config).await;
     let (home, _) = run_mission(&robot, Mission::Home).await;
     assert!(matches!(home.state, MissionState::Failed { .. }));
