@@ -319,6 +319,54 @@ pub struct CycleRecord {
     pub overran: bool,
     /// Requests waiting for the motion stage as the cycle ended.
     pub queued: u64,
+    /// How long each phase took, where the cycle got that far (indexed by [`Phase`]).
+    pub phases: [Option<Duration>; PHASES],
+}
+
+/// The phases of one cycle, in the order the loop runs them. Timestamped on the control path
+/// (one clock read each, recorded into fixed histograms) so that `bench timing` can say where a
+/// cycle's time goes, not just how long it took.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    /// Woke → read started: entering the cycle, serving the motion stage's inbox (safety state,
+    /// requests, manual setpoints), the cadence.
+    Inbox,
+    /// The counter read, latch included.
+    Read,
+    /// Read done → command write started: plausibility checks, the controller step.
+    Step,
+    /// Writing the command to the motors (until the backend's call returns).
+    Command,
+    /// Command written → sample published (odometer, watchdog).
+    Publish,
+    /// Published → asleep again: recording the cycle, the thread's CPU clock, leaving the cycle.
+    /// Measured up to the next sleep, so it is recorded with the next cycle.
+    Tail,
+}
+
+/// How many [`Phase`]s a cycle has.
+pub const PHASES: usize = 6;
+
+impl Phase {
+    pub const ALL: [Phase; PHASES] = [
+        Phase::Inbox,
+        Phase::Read,
+        Phase::Step,
+        Phase::Command,
+        Phase::Publish,
+        Phase::Tail,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Phase::Inbox => "wake → read started (inbox)",
+            Phase::Read => "read",
+            Phase::Step => "read done → write started (step)",
+            Phase::Command => "command write",
+            Phase::Publish => "publish",
+            Phase::Tail => "published → next sleep",
+        }
+    }
 }
 
 /// Counters and histograms of a loop.
@@ -330,6 +378,7 @@ pub struct LoopStats {
     max_queued: u64,
     lateness: DurationHistogram,
     latency: DurationHistogram,
+    phases: [DurationHistogram; PHASES],
 }
 
 impl LoopStats {
@@ -342,6 +391,11 @@ impl LoopStats {
         if let Some(latency) = c.latency {
             self.latency.record(latency);
         }
+        for (histogram, took) in self.phases.iter_mut().zip(c.phases) {
+            if let Some(took) = took {
+                histogram.record(took);
+            }
+        }
     }
 
     pub fn merge(&mut self, other: &LoopStats) {
@@ -351,6 +405,9 @@ impl LoopStats {
         self.max_queued = self.max_queued.max(other.max_queued);
         self.lateness.add(&other.lateness);
         self.latency.add(&other.latency);
+        for (mine, theirs) in self.phases.iter_mut().zip(&other.phases) {
+            mine.add(theirs);
+        }
     }
 
     pub fn is_empty(&self) -> bool {
@@ -361,6 +418,7 @@ impl LoopStats {
     pub fn clear(&mut self) {
         self.lateness.reset();
         self.latency.reset();
+        self.phases.iter_mut().for_each(DurationHistogram::reset);
         self.cycles = 0;
         self.missed_ticks = 0;
         self.overruns = 0;
@@ -373,6 +431,11 @@ impl LoopStats {
 
     pub fn latency(&self) -> &DurationHistogram {
         &self.latency
+    }
+
+    /// How long `phase` took, over the cycles that got that far.
+    pub fn phase(&self, phase: Phase) -> &DurationHistogram {
+        &self.phases[phase as usize]
     }
 
     pub fn snapshot(&self, loop_kind: LoopKind, period: Duration) -> TimingSnapshot {
@@ -662,6 +725,28 @@ mod tests {
         assert_eq!(metrics.thread_cpu(), Some(1.5));
         metrics.reset();
         assert_eq!(metrics.snapshot().cycles, 0);
+    }
+
+    #[test]
+    fn each_phase_is_recorded_apart_and_only_where_the_cycle_got_that_far() {
+        let mut stats = LoopStats::default();
+        let mut phases = [None; PHASES];
+        phases[Phase::Read as usize] = Some(Duration::from_micros(3));
+        phases[Phase::Publish as usize] = Some(Duration::from_micros(7));
+        stats.record(&CycleRecord {
+            phases,
+            ..CycleRecord::default()
+        });
+        // A cycle whose read failed: no phase after the read.
+        stats.record(&CycleRecord::default());
+        assert_eq!(stats.phase(Phase::Read).len(), 1);
+        assert!((stats.phase(Phase::Publish).percentiles().p50_us - 7.0).abs() < 0.01);
+        assert!(stats.phase(Phase::Step).is_empty());
+        let mut sum = stats.clone();
+        sum.merge(&stats);
+        assert_eq!(sum.phase(Phase::Read).len(), 2);
+        sum.clear();
+        assert!(Phase::ALL.iter().all(|&p| sum.phase(p).is_empty()));
     }
 
     #[test]

@@ -169,6 +169,7 @@ pub async fn spawn_control_thread(
                 if let Some(cpu) = thread_cpu_time() {
                     cycle.metrics().set_thread_cpu(cpu);
                 }
+                cycle.going_to_sleep(Instant::now());
             }
         })
         .map_err(SpawnError::Thread)?;
@@ -197,7 +198,7 @@ pub async fn spawn_control_thread(
 
 /// Applies the options to the calling thread; each refusal is a warning, never an error: the
 /// loop still runs, just with less protection from the rest of the machine.
-fn apply_realtime(options: RealtimeConfig) -> RealtimeReport {
+pub(super) fn apply_realtime(options: RealtimeConfig) -> RealtimeReport {
     let mut report = RealtimeReport::default();
     let mut outcome = |what: String, result: Result<(), std::io::Error>| match result {
         Ok(()) => report.lines.push(format!("{what}: applied")),
@@ -306,13 +307,13 @@ fn cpu_clock(clock: libc::clockid_t) -> Option<Duration> {
 /// absolute `timespec`s. The anchor is read in one go, so the offset is off by at most the
 /// nanoseconds between the two reads.
 #[derive(Debug, Clone, Copy)]
-struct MonotonicClock {
+pub(super) struct MonotonicClock {
     anchor: Instant,
     anchor_ns: i128,
 }
 
 impl MonotonicClock {
-    fn now() -> Self {
+    pub(super) fn now() -> Self {
         // The `Instant` is read *before* the clock: the pair maps an `Instant` to a clock time
         // that is never earlier than the true one, so a sleep may end late by the gap between
         // the two reads but never early. (Read the other way round, a thread preempted between
@@ -332,7 +333,7 @@ impl MonotonicClock {
     }
 
     /// Sleeps until `deadline`; returns at once for one already past. Interrupted sleeps resume.
-    fn sleep_until(&self, deadline: Instant) {
+    pub(super) fn sleep_until(&self, deadline: Instant) {
         let target = monotonic_timespec(self.anchor_ns, offset_ns(self.anchor, deadline));
         loop {
             // SAFETY: `target` is a valid timespec; no remainder is asked for (absolute sleep).

@@ -17,6 +17,7 @@
 //! wake for each sample: it checks the latest one when it would be stale.
 
 pub mod control_thread;
+pub mod floor;
 pub mod mode_switch;
 pub mod motion;
 pub mod navigator;

@@ -199,6 +199,8 @@ struct MotionActor {
     active: Option<Active>,
     latest: Option<Sample>,
     fault: Option<Fault>,
+    /// When the last command write started, for the loop's phase breakdown.
+    write_started: Option<Instant>,
 }
 
 /// What the rest of the robot sends the motion stage: plan requests, manual setpoints and the
@@ -255,6 +257,7 @@ pub fn motion(
         active: None,
         latest: None,
         fault: safety.borrow().fault().cloned(),
+        write_started: None,
     };
     (
         MotionHandle {
@@ -325,6 +328,11 @@ impl Motion {
     /// command path).
     pub(crate) async fn on_sample(&mut self, sample: Sample) {
         self.actor.on_sample(sample).await;
+    }
+
+    /// When the last command write started (taken once read: the loop's phase timestamps).
+    pub(crate) fn take_write_started(&mut self) -> Option<Instant> {
+        self.actor.write_started.take()
     }
 
     /// Requests waiting to be served: the depth of the motion stage's queue.
@@ -552,6 +560,7 @@ impl MotionActor {
 
     /// Writes a command; a failure is reported to the watchdog and fails the plan.
     async fn write(&mut self, command: WheelPair<DriveCommand>) -> Result<(), MotionError> {
+        self.write_started = Some(Instant::now());
         match self.motors.command(command).await {
             Ok(()) => {
                 self.drives_answer();
@@ -583,6 +592,7 @@ impl MotionActor {
 
     /// Commands zero without announcing it (used on every sample while stopped).
     async fn stop_motors_quietly(&mut self) {
+        self.write_started = Some(Instant::now());
         match self.motors.stop().await {
             Ok(()) => self.drives_answer(),
             Err(error) => self.drives_fail(&Fault::Backend(error)),
@@ -591,6 +601,7 @@ impl MotionActor {
     }
 
     async fn stop_motors(&mut self, reason: &str) {
+        self.write_started = Some(Instant::now());
         if let Err(error) = self.motors.stop().await {
             tracing::error!(%error, reason, "stopping the motors failed");
             self.drives_fail(&Fault::Backend(error));

@@ -17,7 +17,7 @@ use crate::hal::{CounterReading, WheelCounters};
 use crate::plausibility::JumpLimit;
 use crate::timing::{
     Cadence, CycleRecord, LoopKind, LoopMetrics, MetricsWriter, OverrunGuard, OverrunVerdict,
-    is_overrun, loop_metrics,
+    Phase, is_overrun, loop_metrics,
 };
 use std::ops::ControlFlow;
 use std::pin::Pin;
@@ -106,6 +106,10 @@ pub(crate) struct SamplerCycle {
     metrics: MetricsWriter,
     seq: u64,
     missed: u64,
+    /// When the last sample was published, and the time from then to the loop's next sleep
+    /// (the [`Phase::Tail`] of the last cycle, recorded with the next one).
+    published_at: Option<Instant>,
+    tail: Option<Duration>,
 }
 
 impl SamplerCycle {
@@ -133,6 +137,8 @@ impl SamplerCycle {
             metrics,
             seq: 0,
             missed: 0,
+            published_at: None,
+            tail: None,
         };
         (cycle, reader)
     }
@@ -163,6 +169,13 @@ impl SamplerCycle {
         &self.metrics
     }
 
+    /// The loop is about to sleep: ends the last cycle's [`Phase::Tail`].
+    pub(crate) fn going_to_sleep(&mut self, now: Instant) {
+        if let Some(published) = self.published_at.take() {
+            self.tail = Some(now.saturating_duration_since(published));
+        }
+    }
+
     /// Runs the cycle due at the current deadline, having woken at `woke`. Breaks when nobody
     /// listens to the samples any more.
     pub(crate) async fn run(&mut self, woke: Instant) -> ControlFlow<()> {
@@ -173,13 +186,21 @@ impl SamplerCycle {
             missed: wake.missed,
             ..CycleRecord::default()
         };
+        let mut phase = |p: Phase, took: Duration| record.phases[p as usize] = Some(took);
+        if let Some(tail) = self.tail.take() {
+            phase(Phase::Tail, tail);
+        }
         let period = self.cadence.period();
+        let read_started = Instant::now();
+        phase(Phase::Inbox, read_started.saturating_duration_since(woke));
         // The motion stage goes on serving its inbox while the read is outstanding: a read that
         // hangs (a stuck bus) must not delay a stop.
         let read = self.counters.read();
         let ControlFlow::Continue(reading) = self.motion.serve_until(read).await else {
             return ControlFlow::Break(());
         };
+        let read_done = Instant::now();
+        phase(Phase::Read, read_done - read_started);
         let reading = reading.map_err(Fault::Backend).and_then(|reading| {
             plausible(&self.checks.jump, self.accepted.as_ref(), &reading, period).map(|()| reading)
         });
@@ -203,6 +224,15 @@ impl SamplerCycle {
                 // watchdog see the sample after.
                 self.motion.on_sample(sample).await;
                 let done = Instant::now();
+                let write_started = self.motion.take_write_started().unwrap_or(done);
+                phase(
+                    Phase::Step,
+                    write_started.saturating_duration_since(read_done),
+                );
+                phase(
+                    Phase::Command,
+                    done.saturating_duration_since(write_started),
+                );
                 record.latency = Some(done.saturating_duration_since(sample.taken_at));
                 record.queued = self.motion.queued_requests() as u64;
                 record.overran = is_overrun(&wake, done);
@@ -211,6 +241,9 @@ impl SamplerCycle {
                     self.motion.stop("nobody reads the samples").await;
                     return ControlFlow::Break(());
                 }
+                let published = Instant::now();
+                phase(Phase::Publish, published - done);
+                self.published_at = Some(published);
             }
             Err(fault) => {
                 // Report the first fault of a run (the watchdog has latched it); a bad reading is
@@ -249,7 +282,9 @@ pub fn spawn_sampler(parts: LoopParts) -> (SamplerHandle, JoinHandle<()>) {
         let mut timer = std::pin::pin!(tokio::time::sleep_until(cycle.deadline()));
         while cycle.serve_until_due(timer.as_mut()).await.is_continue()
             && cycle.run(Instant::now()).await.is_continue()
-        {}
+        {
+            cycle.going_to_sleep(Instant::now());
+        }
     });
     (SamplerHandle::new(rx, metrics), task)
 }
