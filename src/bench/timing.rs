@@ -7,12 +7,14 @@
 //! two implementations alternate run by run (so a burst of load hits both alike), and they are
 //! compared by ratio. Nothing here is a test: no figure fails CI.
 
+use super::cyclictest;
 use crate::backends::open;
 use crate::settings::BedsideSettings;
 use crate::supervisor::Robot;
 use bedside_mission::{Mission, MissionEvent};
-use bedside_runtime::actors::control_thread::{pin_to_cpu, process_cpu_time};
-use bedside_runtime::timing::{LoopKind, Percentiles, TimingSnapshot, median};
+use bedside_runtime::actors::control_thread::{RealtimeConfig, pin_to_cpu, process_cpu_time};
+use bedside_runtime::actors::floor::measure_floor;
+use bedside_runtime::timing::{LoopKind, PHASES, Percentiles, Phase, TimingSnapshot, median};
 use std::time::Duration;
 
 /// What `bench timing` runs.
@@ -27,6 +29,20 @@ pub struct Options {
     pub priority: u8,
     /// The dedicated thread's `[sampler] wake_ahead_us`.
     pub wake_ahead_us: u64,
+    /// The dedicated thread's `[sampler] lock_memory` (and the floor's, and cyclictest's `-m`).
+    pub lock_memory: bool,
+}
+
+impl Options {
+    /// The realtime options the dedicated thread, the floor loop and cyclictest all run with.
+    pub fn realtime(&self) -> RealtimeConfig {
+        RealtimeConfig {
+            priority: self.priority,
+            lock_memory: self.lock_memory,
+            cpu: Some(LOOP_CPU),
+            wake_ahead: Duration::from_micros(self.wake_ahead_us),
+        }
+    }
 }
 
 /// Whether a CPU hog runs on the other core.
@@ -53,6 +69,8 @@ pub struct Run {
     pub process_cpu_per_s: f64,
     /// CPU seconds of the loop thread per second, where the loop has a thread.
     pub thread_cpu_per_s: Option<f64>,
+    /// How long each [`Phase`] of a cycle took.
+    pub phases: [Percentiles; PHASES],
 }
 
 /// The medians over the runs of one implementation under one condition.
@@ -68,6 +86,32 @@ pub struct Summary {
     pub missed_ticks: f64,
     pub overruns: f64,
     pub cycles: f64,
+    pub phases: [Percentiles; PHASES],
+}
+
+/// The machine's floor under one condition: the bare sleep loop (medians over runs) and
+/// cyclictest where it is installed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Floor {
+    pub condition: Condition,
+    pub lateness: Percentiles,
+    pub missed: f64,
+    pub cyclictest: Cyclictest,
+}
+
+/// What became of cyclictest.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Cyclictest {
+    NotFound,
+    Failed(String),
+    Measured(Percentiles),
+}
+
+/// Everything `bench timing` measured.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Results {
+    pub loops: Vec<Summary>,
+    pub floors: Vec<Floor>,
 }
 
 /// The CPU this machine's loop thread is pinned to, and the one the hog is pinned to.
@@ -94,6 +138,7 @@ fn config_for(options: Options, loop_kind: LoopKind) -> Result<BedsideSettings, 
         config.sampler.cpu = Some(LOOP_CPU);
         config.sampler.priority = options.priority;
         config.sampler.wake_ahead_us = options.wake_ahead_us;
+        config.sampler.lock_memory = options.lock_memory;
     }
     // The safety bounds are counted in periods; at 1 ms the defaults (2 periods stale, 10
     // overruns) are a few milliseconds, and one host stall would stop the robot — or fail its
@@ -146,6 +191,8 @@ async fn measure(config: BedsideSettings, seconds: f64) -> Result<Run, String> {
         let cpu1 = process_cpu_time();
         let thread1 = robot.sampler.metrics().thread_cpu();
         let timing = robot.sampler.metrics().snapshot();
+        let stats = robot.sampler.metrics().stats();
+        let phases = Phase::ALL.map(|p| stats.phase(p).percentiles());
         let process_cpu_per_s = match (cpu0, cpu1) {
             (Some(a), Some(b)) => (b - a).as_secs_f64() / wall,
             _ => f64::NAN,
@@ -155,6 +202,7 @@ async fn measure(config: BedsideSettings, seconds: f64) -> Result<Run, String> {
             timing,
             process_cpu_per_s,
             thread_cpu_per_s,
+            phases,
         }
     };
     let run = tokio::select! {
@@ -213,12 +261,8 @@ pub fn summarise(condition: Condition, loop_kind: LoopKind, runs: &[Run]) -> Sum
     let med = |f: &dyn Fn(&Run) -> f64| {
         median(&runs.iter().map(f).collect::<Vec<_>>()).unwrap_or(f64::NAN)
     };
-    let pct = |get: &dyn Fn(&Run) -> Percentiles| Percentiles {
-        count: runs.iter().map(|r| get(r).count).sum(),
-        p50_us: med(&|r| get(r).p50_us),
-        p99_us: med(&|r| get(r).p99_us),
-        p999_us: med(&|r| get(r).p999_us),
-        max_us: med(&|r| get(r).max_us),
+    let pct = |get: &dyn Fn(&Run) -> Percentiles| {
+        median_percentiles(&runs.iter().map(get).collect::<Vec<_>>())
     };
     let thread: Vec<f64> = runs.iter().filter_map(|r| r.thread_cpu_per_s).collect();
     Summary {
@@ -232,12 +276,35 @@ pub fn summarise(condition: Condition, loop_kind: LoopKind, runs: &[Run]) -> Sum
         missed_ticks: med(&|r| r.timing.missed_ticks as f64),
         overruns: med(&|r| r.timing.overruns as f64),
         cycles: med(&|r| r.timing.cycles as f64),
+        phases: Phase::ALL.map(|p| pct(&|r| r.phases[p as usize])),
     }
 }
 
-/// Runs every condition and implementation, alternating the implementations run by run.
-pub fn run(options: Options, progress: &dyn Fn(&str)) -> Result<Vec<Summary>, String> {
-    let mut summaries = Vec::new();
+/// Each percentile's median over runs; the counts summed.
+pub fn median_percentiles(runs: &[Percentiles]) -> Percentiles {
+    let med = |f: fn(&Percentiles) -> f64| {
+        median(&runs.iter().map(f).collect::<Vec<_>>()).unwrap_or(f64::NAN)
+    };
+    Percentiles {
+        count: runs.iter().map(|p| p.count).sum(),
+        p50_us: med(|p| p.p50_us),
+        p99_us: med(|p| p.p99_us),
+        p999_us: med(|p| p.p999_us),
+        max_us: med(|p| p.max_us),
+    }
+}
+
+/// Progress steps per run of one condition: tokio, dedicated thread, floor, cyclictest.
+pub const STEPS_PER_RUN: usize = 4;
+
+/// Runs every condition and implementation, and the floor beside them, alternating run by run
+/// (a burst of host load hits all alike).
+pub fn run(options: Options, progress: &dyn Fn(&str)) -> Result<Results, String> {
+    let mut results = Results {
+        loops: Vec::new(),
+        floors: Vec::new(),
+    };
+    let measured = Duration::from_secs_f64(options.seconds);
     for condition in [Condition::Idle, Condition::Loaded] {
         let _hog = match condition {
             Condition::Idle => None,
@@ -245,20 +312,58 @@ pub fn run(options: Options, progress: &dyn Fn(&str)) -> Result<Vec<Summary>, St
         };
         let mut tokio_runs = Vec::new();
         let mut thread_runs = Vec::new();
+        let mut floor_runs = Vec::new();
+        let mut cyclictest_runs = Vec::new();
+        let mut cyclictest_outcome = None;
         for i in 0..options.runs {
             progress(&format!("{condition}: tokio run {}", i + 1));
             tokio_runs.push(run_once(options, LoopKind::Tokio)?);
             progress(&format!("{condition}: dedicated-thread run {}", i + 1));
             thread_runs.push(run_once(options, LoopKind::DedicatedThread)?);
+            progress(&format!("{condition}: floor run {}", i + 1));
+            floor_runs.push(
+                measure_floor(options.period, options.realtime(), measured)
+                    .map_err(|e| format!("the floor loop could not run: {e}"))?,
+            );
+            progress(&format!("{condition}: cyclictest run {}", i + 1));
+            if cyclictest_outcome.is_none() {
+                match cyclictest::run(cyclictest_setup(options)) {
+                    Ok(Some(p)) => cyclictest_runs.push(p),
+                    Ok(None) => cyclictest_outcome = Some(Cyclictest::NotFound),
+                    Err(e) => cyclictest_outcome = Some(Cyclictest::Failed(e)),
+                }
+            }
         }
-        summaries.push(summarise(condition, LoopKind::Tokio, &tokio_runs));
-        summaries.push(summarise(
+        results
+            .loops
+            .push(summarise(condition, LoopKind::Tokio, &tokio_runs));
+        results.loops.push(summarise(
             condition,
             LoopKind::DedicatedThread,
             &thread_runs,
         ));
+        let lateness: Vec<Percentiles> = floor_runs.iter().map(|r| r.lateness).collect();
+        let missed: Vec<f64> = floor_runs.iter().map(|r| r.missed as f64).collect();
+        results.floors.push(Floor {
+            condition,
+            lateness: median_percentiles(&lateness),
+            missed: median(&missed).unwrap_or(f64::NAN),
+            cyclictest: cyclictest_outcome
+                .unwrap_or_else(|| Cyclictest::Measured(median_percentiles(&cyclictest_runs))),
+        });
     }
-    Ok(summaries)
+    Ok(results)
+}
+
+/// cyclictest under the bench's conditions (whole seconds: what its `-D` takes).
+fn cyclictest_setup(options: Options) -> cyclictest::Setup {
+    cyclictest::Setup {
+        period: options.period,
+        duration: Duration::from_secs(options.seconds.ceil() as u64),
+        cpu: LOOP_CPU,
+        priority: options.priority,
+        lock_memory: options.lock_memory,
+    }
 }
 
 /// The aggregate CPU line of /proc/stat: total and stolen jiffies.
@@ -330,15 +435,16 @@ fn fmt_pct(p: &Percentiles) -> String {
     )
 }
 
-/// The results table, the ratios and the targets.
-pub fn render(options: Options, summaries: &[Summary]) -> String {
+/// The results table, the ratios to the floor, the phase breakdown and the targets.
+pub fn render(options: Options, results: &Results) -> String {
     use std::fmt::Write as _;
+    let summaries = &results.loops;
     let mut out = String::new();
     let _ = writeln!(out, "machine: {}", machine());
     let _ = writeln!(
         out,
         "period {} ms; {} runs × {:.0} s per implementation and condition, medians over runs; \
-         dedicated thread pinned to CPU {LOOP_CPU}{}, hog on CPU {HOG_CPU}",
+         dedicated thread and floor pinned to CPU {LOOP_CPU}{}{}, hog on CPU {HOG_CPU}",
         options.period.as_millis(),
         options.runs,
         options.seconds,
@@ -346,6 +452,11 @@ pub fn render(options: Options, summaries: &[Summary]) -> String {
             format!(" at SCHED_FIFO {}", options.priority)
         } else {
             String::new()
+        },
+        if options.lock_memory {
+            ", memory locked"
+        } else {
+            ""
         },
     );
     if options.wake_ahead_us > 0 {
@@ -383,31 +494,161 @@ pub fn render(options: Options, summaries: &[Summary]) -> String {
             s.overruns,
         );
     }
-    let _ = writeln!(out);
-    for condition in [Condition::Idle, Condition::Loaded] {
-        let find = |k| {
-            summaries
-                .iter()
-                .find(|s| s.condition == condition && s.loop_kind == k)
-        };
-        if let (Some(t), Some(d)) = (find(LoopKind::Tokio), find(LoopKind::DedicatedThread)) {
-            let _ = writeln!(
-                out,
-                "{condition}: tokio / dedicated-thread p99 lateness = {:.1} / {:.1} µs = {:.1}×; \
-                 p99 sample→command {:.1} / {:.1} µs",
-                t.lateness.p99_us,
-                d.lateness.p99_us,
-                t.lateness.p99_us / d.lateness.p99_us,
-                t.latency.p99_us,
-                d.latency.p99_us,
-            );
+    for f in &results.floors {
+        let _ = writeln!(
+            out,
+            "{:<26} {:<17} {} {:>35} {:>9} {:>9} {:>7.0} {:>8}",
+            f.condition.to_string(),
+            "floor (bare loop)",
+            fmt_pct(&f.lateness),
+            "",
+            "",
+            "",
+            f.missed,
+            "",
+        );
+        match &f.cyclictest {
+            Cyclictest::Measured(p) => {
+                let _ = writeln!(
+                    out,
+                    "{:<26} {:<17} {}",
+                    f.condition.to_string(),
+                    "cyclictest",
+                    fmt_pct(p)
+                );
+            }
+            Cyclictest::NotFound => {
+                let _ = writeln!(
+                    out,
+                    "{:<26} {:<17} not found on PATH (rt-tests): not run",
+                    f.condition.to_string(),
+                    "cyclictest"
+                );
+            }
+            Cyclictest::Failed(e) => {
+                let _ = writeln!(
+                    out,
+                    "{:<26} {:<17} did not run: {e}",
+                    f.condition.to_string(),
+                    "cyclictest"
+                );
+            }
         }
     }
+    let _ = writeln!(out);
+    for line in floor_ratios(results) {
+        let _ = writeln!(out, "{line}");
+    }
+    let _ = writeln!(out);
+    let _ = writeln!(out, "{}", render_phases(results).trim_end());
     let _ = writeln!(out);
     for line in targets(options, summaries) {
         let _ = writeln!(out, "{line}");
     }
+    for line in floor_targets(options, results) {
+        let _ = writeln!(out, "{line}");
+    }
     out
+}
+
+/// Each loop's lateness as a multiple of the floor measured under the same condition.
+fn floor_ratios(results: &Results) -> Vec<String> {
+    let mut lines = Vec::new();
+    for s in &results.loops {
+        let Some(f) = results.floors.iter().find(|f| f.condition == s.condition) else {
+            continue;
+        };
+        let r = |a: f64, b: f64| a / b;
+        lines.push(format!(
+            "{}: {} / floor lateness: p50 {:.1}× p99 {:.1}× p99.9 {:.1}× max {:.1}× (p50 {:+.1} µs)",
+            s.condition,
+            s.loop_kind,
+            r(s.lateness.p50_us, f.lateness.p50_us),
+            r(s.lateness.p99_us, f.lateness.p99_us),
+            r(s.lateness.p999_us, f.lateness.p999_us),
+            r(s.lateness.max_us, f.lateness.max_us),
+            s.lateness.p50_us - f.lateness.p50_us,
+        ));
+    }
+    for f in &results.floors {
+        if let Cyclictest::Measured(c) = &f.cyclictest {
+            lines.push(format!(
+                "{}: floor / cyclictest lateness: p50 {:.1}× p99 {:.1}× p99.9 {:.1}× max {:.1}×",
+                f.condition,
+                f.lateness.p50_us / c.p50_us,
+                f.lateness.p99_us / c.p99_us,
+                f.lateness.p999_us / c.p999_us,
+                f.lateness.max_us / c.max_us,
+            ));
+        }
+    }
+    lines
+}
+
+/// Where a cycle's time goes: each phase's percentiles, per loop and condition.
+fn render_phases(results: &Results) -> String {
+    use std::fmt::Write as _;
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "{:<26} {:<17} {:<32} {:^35}",
+        "phases", "loop", "phase", "µs p50 p99 p99.9 max"
+    );
+    for s in &results.loops {
+        for phase in Phase::ALL {
+            let _ = writeln!(
+                out,
+                "{:<26} {:<17} {:<32} {}",
+                s.condition.to_string(),
+                s.loop_kind.to_string(),
+                phase.name(),
+                fmt_pct(&s.phases[phase as usize]),
+            );
+        }
+    }
+    out
+}
+
+/// Issue 18's targets, against the floor of the same run: the dedicated loop's p99 lateness
+/// within 1.5× the floor's and its p50 within 10 µs of it, under each condition; sample →
+/// command p99 ≤ 20 µs at 1 kHz.
+pub fn floor_targets(options: Options, results: &Results) -> Vec<String> {
+    let verdict = |met: bool| if met { "MET" } else { "MISSED" };
+    let mut lines = Vec::new();
+    for f in &results.floors {
+        let Some(d) = results
+            .loops
+            .iter()
+            .find(|s| s.condition == f.condition && s.loop_kind == LoopKind::DedicatedThread)
+        else {
+            continue;
+        };
+        let ratio = d.lateness.p99_us / f.lateness.p99_us;
+        lines.push(format!(
+            "target {}: dedicated-thread p99 lateness ≤ 1.5× floor: {:.1} / {:.1} µs = {ratio:.2}× — {}",
+            f.condition,
+            d.lateness.p99_us,
+            f.lateness.p99_us,
+            verdict(ratio <= 1.5)
+        ));
+        let over = d.lateness.p50_us - f.lateness.p50_us;
+        lines.push(format!(
+            "target {}: dedicated-thread p50 lateness ≤ floor + 10 µs: {:.1} µs vs floor {:.1} µs ({over:+.1} µs) — {}",
+            f.condition,
+            d.lateness.p50_us,
+            f.lateness.p50_us,
+            verdict(over <= 10.0)
+        ));
+        if options.period.as_millis() == 1 {
+            lines.push(format!(
+                "target {}: dedicated-thread p99 sample → command ≤ 20 µs at 1 kHz: {:.1} µs — {}",
+                f.condition,
+                d.latency.p99_us,
+                verdict(d.latency.p99_us <= 20.0)
+            ));
+        }
+    }
+    lines
 }
 
 /// The issue's targets for this period, each against the idle dedicated-thread figure (the loop
@@ -599,6 +840,7 @@ mod tests {
             },
             process_cpu_per_s: cpu,
             thread_cpu_per_s: None,
+            phases: [Percentiles::default(); PHASES],
         };
         let s = summarise(
             Condition::Idle,

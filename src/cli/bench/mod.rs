@@ -42,6 +42,11 @@ pub enum BenchCommand {
         /// (`[sampler] wake_ahead_us`; 0: straight to the deadline). Less than the period.
         #[arg(long, default_value_t = 0)]
         wake_ahead_us: u64,
+        /// Lock the process's memory (`mlockall`, `[sampler] lock_memory`) for the dedicated
+        /// thread and the floor loop, and pass `-m` to cyclictest (needs CAP_IPC_LOCK or a
+        /// large enough RLIMIT_MEMLOCK; falls back with a warning).
+        #[arg(long)]
+        lock_memory: bool,
     },
     /// How many times faster than real time the simulator runs an hour of missions (paused clock).
     SimSpeed {
@@ -85,12 +90,14 @@ pub fn main(command: BenchCommand) -> ExitCode {
             runs,
             priority,
             wake_ahead_us,
+            lock_memory,
         } => timing::main(bedside::bench::timing::Options {
             period,
             seconds,
             runs: runs as usize,
             priority,
             wake_ahead_us,
+            lock_memory,
         }),
         BenchCommand::SimSpeed { minutes } => {
             timing::sim_speed(std::time::Duration::from_secs(minutes * 60))

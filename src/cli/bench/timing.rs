@@ -8,17 +8,17 @@ use std::process::ExitCode;
 /// the kernel reports it).
 pub fn main(options: bedside::bench::timing::Options) -> ExitCode {
     use bedside::bench::timing;
-    let bar = indicatif::ProgressBar::new((options.runs * 4) as u64);
+    let bar = indicatif::ProgressBar::new((options.runs * 2 * timing::STEPS_PER_RUN) as u64);
     let before = timing::CpuStat::read();
-    let summaries = timing::run(options, &|what| {
+    let results = timing::run(options, &|what| {
         bar.set_message(what.to_string());
         bar.inc(1);
     });
     let after = timing::CpuStat::read();
     bar.finish_and_clear();
-    match summaries {
-        Ok(summaries) => {
-            say!("{}", timing::render(options, &summaries).trim_end());
+    match results {
+        Ok(results) => {
+            say!("{}", timing::render(options, &results).trim_end());
             if let (Some(before), Some(after)) = (before, after) {
                 say!(
                     "CPU time stolen by the hypervisor during the benchmark: {:.0} %",
