@@ -8,8 +8,8 @@
 //! with memory locked and pinned to a CPU (each falls back with a logged warning when the OS
 //! refuses, e.g. without CAP_SYS_NICE).
 //!
-//! The thread owns a current-thread tokio runtime (the backends' traits are async). Each cycle
-//! `block_on`s: first whatever the motion stage has been sent (the safety state first, then
+//! The thread owns a current-thread tokio runtime (the backends' traits are async), entered once
+//! for the thread's life; each cycle serves first whatever the motion stage has been sent (the safety state first, then
 //! requests and manual setpoints), then `SamplerCycle::run` — read the counters, step the
 //! controller, write the command, publish the sample — so sample → controller step → command is
 //! one call chain on this thread, with no other task or thread in between. The channels to the
@@ -149,28 +149,32 @@ pub async fn spawn_control_thread(
                 return;
             }
             let clock = MonotonicClock::now();
-            while !thread_stop.load(Ordering::Relaxed) {
-                let deadline = cycle.deadline();
-                if !options.wake_ahead.is_zero() {
-                    clock.sleep_until(deadline.checked_sub(options.wake_ahead).unwrap_or(deadline));
+            // One `block_on` for the thread's whole life, sleeping (blocking, on purpose) inside
+            // it: entering the runtime once per cycle cost a runtime entry each time, and tokio
+            // boxes a `block_on` future above its size threshold (2 KiB in debug builds) — an
+            // allocation per cycle that `tests/no_alloc.rs` caught.
+            runtime.block_on(async {
+                while !thread_stop.load(Ordering::Relaxed) {
+                    let deadline = cycle.deadline();
+                    if !options.wake_ahead.is_zero() {
+                        clock.sleep_until(
+                            deadline.checked_sub(options.wake_ahead).unwrap_or(deadline),
+                        );
+                    }
+                    clock.sleep_until(deadline);
+                    if thread_stop.load(Ordering::Relaxed) {
+                        break;
+                    }
+                    let woke = Instant::now();
+                    if cycle.serve_pending().await.is_break() || cycle.run(woke).await.is_break() {
+                        break;
+                    }
+                    if let Some(cpu) = thread_cpu_time() {
+                        cycle.metrics().set_thread_cpu(cpu);
+                    }
+                    cycle.going_to_sleep(Instant::now());
                 }
-                clock.sleep_until(deadline);
-                if thread_stop.load(Ordering::Relaxed) {
-                    break;
-                }
-                let woke = Instant::now();
-                let flow = runtime.block_on(async {
-                    cycle.serve_pending().await?;
-                    cycle.run(woke).await
-                });
-                if flow.is_break() {
-                    break;
-                }
-                if let Some(cpu) = thread_cpu_time() {
-                    cycle.metrics().set_thread_cpu(cpu);
-                }
-                cycle.going_to_sleep(Instant::now());
-            }
+            });
         })
         .map_err(SpawnError::Thread)?;
     let (sampler, report) = match ready_rx.await {

@@ -1,0 +1,151 @@
+//! What the control path allocates per cycle once warm: a counting global allocator counts the
+//! allocations made on the dedicated control thread (and only there: the rest of the robot may
+//! allocate as it likes) over many cycles of a robot at rest and driving on the simulator.
+//!
+//! Issue 18's target is zero. Not met yet, and asserted as it is, so that any *new* allocation
+//! fails the test: the hardware traits are `#[async_trait]`, which boxes the future of every
+//! call — one box per cycle for `WheelCounters::read`, one more for `WheelMotors::command` on a
+//! cycle that writes a command. Nothing else allocates (the per-cycle `block_on`, whose future
+//! tokio boxed in debug builds, was removed when this test found it). When the traits stop
+//! boxing, `BOXES_*` become 0.
+//!
+//! The thread is told apart by its kernel thread id (found by its name, `bedside-control`, in
+//! /proc), which the allocator compares with `gettid()`: no thread-local state to initialise
+//! inside an allocation, and nothing the control thread itself has to cooperate with.
+#![allow(unsafe_code)] // a global allocator is an unsafe trait
+
+mod common;
+
+use bedside_runtime::actors::motion::MotionState;
+use bedside_runtime::timing::LoopKind;
+use common::*;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicI64, AtomicU64, Ordering};
+use std::time::Duration;
+
+/// Allocations per cycle that remain: `#[async_trait]`'s box of the counter read…
+const BOXES_AT_REST: u64 = 1;
+/// …and of the motor command, on cycles that step a plan.
+const BOXES_DRIVING: u64 = 2;
+
+/// The thread whose allocations are counted (-1: none).
+static WATCHED_TID: AtomicI64 = AtomicI64::new(-1);
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+struct Counting;
+
+impl Counting {
+    fn count(&self) {
+        // SAFETY: gettid takes no arguments and cannot fail.
+        let tid = i64::from(unsafe { libc::gettid() });
+        if WATCHED_TID.load(Ordering::Relaxed) == tid {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}
+
+// SAFETY: every call is passed on unchanged to the system allocator; counting touches only
+// atomics and allocates nothing.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        self.count();
+        // SAFETY: the caller's contract for `alloc` is passed on as is.
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        self.count();
+        // SAFETY: as for `alloc`.
+        unsafe { System.alloc_zeroed(layout) }
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        self.count();
+        // SAFETY: as for `alloc`; `ptr` came from this allocator, i.e. from `System`.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: `ptr` came from `System` through this allocator.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static ALLOCATOR: Counting = Counting;
+
+/// The kernel thread id of this process's thread named `name`.
+fn thread_id_named(name: &str) -> Option<i64> {
+    std::fs::read_dir("/proc/self/task").ok()?.find_map(|task| {
+        let task = task.ok()?;
+        let comm = std::fs::read_to_string(task.path().join("comm")).ok()?;
+        (comm.trim_end() == name)
+            .then(|| task.file_name().to_str()?.parse().ok())
+            .flatten()
+    })
+}
+
+/// Allocations on the control thread per cycle over `window`, and the cycles counted.
+async fn allocations_per_cycle(robot: &bedside::Robot, window: Duration) -> (u64, u64) {
+    let cycles0 = robot.sampler.metrics().snapshot().cycles;
+    ALLOCATIONS.store(0, Ordering::Relaxed);
+    tokio::time::sleep(window).await;
+    let allocations = ALLOCATIONS.load(Ordering::Relaxed);
+    let cycles = robot.sampler.metrics().snapshot().cycles - cycles0;
+    (allocations, cycles)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_control_thread_allocates_nothing_per_cycle_once_warm() {
+    let mut config = empty_room(6000.0, 3000.0, place(500.0, 1500.0, 0.0));
+    config.sampler.loop_kind = LoopKind::DedicatedThread;
+    config.sampler.period_ms = 2;
+    // Wide bounds: a descheduled test process is not what this test is about.
+    config.watchdog.stale_after_periods = 500;
+    config.watchdog.overrun_limit_periods = 10_000;
+    config.validate().expect("valid configuration");
+    let (robot, _sim) = start(&config).await;
+    let tid = thread_id_named("bedside-control").expect("the control thread runs");
+    WATCHED_TID.store(tid, Ordering::Relaxed);
+
+    // At rest: every cycle reads, checks and publishes, with no plan to step.
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let (at_rest, rest_cycles) = allocations_per_cycle(&robot, Duration::from_millis(400)).await;
+
+    // Driving: a 5 m leg straight ahead, measured once its drive segment is under way (the
+    // segment's start logs and announces itself, which allocates once per segment, not per
+    // cycle).
+    let mission = robot
+        .missions
+        .submit(go_to(place(5500.0, 1500.0, 0.0)))
+        .await
+        .expect("mission accepted");
+    let mut waited = Duration::ZERO;
+    while !matches!(robot.motion.status().state, MotionState::Running { .. }) {
+        assert!(waited < Duration::from_secs(5), "the plan never started");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+        waited += Duration::from_millis(10);
+    }
+    let segment = robot.motion.status().state;
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let (driving, drive_cycles) = allocations_per_cycle(&robot, Duration::from_millis(400)).await;
+    let same_segment = robot.motion.status().state == segment;
+    WATCHED_TID.store(-1, Ordering::Relaxed);
+    let _ = mission;
+    robot.shutdown().await;
+
+    let context = format!(
+        "at rest {at_rest} allocations in {rest_cycles} cycles; driving {driving} in \
+         {drive_cycles} cycles (one segment throughout: {same_segment})"
+    );
+    eprintln!("{context}");
+    assert!(rest_cycles > 20 && drive_cycles > 20, "{context}");
+    assert!(same_segment, "{context}");
+    // A cycle under way at either edge of the window may be counted on one side only.
+    let within = |allocations: u64, cycles: u64, per_cycle: u64| {
+        allocations >= per_cycle * cycles.saturating_sub(1)
+            && allocations <= per_cycle * (cycles + 1)
+    };
+    assert!(within(at_rest, rest_cycles, BOXES_AT_REST), "{context}");
+    assert!(within(driving, drive_cycles, BOXES_DRIVING), "{context}");
+}
