@@ -53,8 +53,9 @@ pub fn measure_floor(
                 let woke = Instant::now();
                 lateness.record(woke.saturating_duration_since(deadline));
                 deadline += period;
-                // A wake-up more than a period late skips the deadlines already past.
-                while deadline <= woke {
+                // A wake-up more than a period late skips the deadlines already past — only
+                // those within the run: the last wake-up may come after its end.
+                while deadline <= woke.min(end) {
                     deadline += period;
                     missed += 1;
                 }
