@@ -53,23 +53,22 @@ impl From<MissionError> for ApiError {
 /// the size limit 413 (from `read_body.rs`); an empty body is `None` for the endpoints whose
 /// body is optional.
 ///
-/// In two steps, text to a JSON value and the value to `T`, because serde_json reports some
-/// shape errors met while parsing text as syntax errors (a number where an enum is expected,
+/// In two steps, text to a JSON value (refusing a key given twice) and the value to `T`, because
+/// serde_json reports some shape errors met while parsing text as syntax errors (a number where an enum is expected,
 /// `"priority": 1`, is "expected value"): only the first step can be malformed JSON, and
 /// everything the second refuses is the wrong shape.
 pub fn parse<T: DeserializeOwned>(body: &[u8]) -> Result<Option<T>, ApiError> {
     if body.iter().all(u8::is_ascii_whitespace) {
         return Ok(None);
     }
-    serde_json::from_slice::<UniqueKeys>(body).map_err(|e| match e.classify() {
-        serde_json::error::Category::Data => ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            format!("invalid request: {e}"),
-        ),
-        _ => ApiError::new(StatusCode::BAD_REQUEST, format!("malformed JSON: {e}")),
-    })?;
-    let value: serde_json::Value = serde_json::from_slice(body)
-        .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, format!("malformed JSON: {e}")))?;
+    let UniqueKeys(value) =
+        serde_json::from_slice::<UniqueKeys>(body).map_err(|e| match e.classify() {
+            serde_json::error::Category::Data => ApiError::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                format!("invalid request: {e}"),
+            ),
+            _ => ApiError::new(StatusCode::BAD_REQUEST, format!("malformed JSON: {e}")),
+        })?;
     serde_path_to_error::deserialize(value)
         .map(Some)
         .map_err(|e| {
@@ -83,61 +82,72 @@ pub fn parse<T: DeserializeOwned>(body: &[u8]) -> Result<Option<T>, ApiError> {
         })
 }
 
-/// Any JSON document in which no object names a key twice. `{"mission": a, "mission": b}` is
-/// well-formed JSON whose meaning depends on the parser (RFC 8259 §4: "the behavior of software
-/// that receives such an object is unpredictable"); reading it through a `Value` would silently
-/// keep the last one, so it is refused instead of guessed.
-struct UniqueKeys;
+/// A JSON document read into a `Value`, refusing an object that names a key twice.
+/// `{"mission": a, "mission": b}` is well-formed JSON whose meaning depends on the parser
+/// (RFC 8259 §4: "the behavior of software that receives such an object is unpredictable");
+/// `Value`'s own reader silently keeps the last one, so this one is used instead, and the body is
+/// still parsed only once.
+struct UniqueKeys(serde_json::Value);
 
 impl<'de> serde::Deserialize<'de> for UniqueKeys {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        d.deserialize_any(UniqueKeys)
+        d.deserialize_any(UniqueKeysVisitor)
     }
 }
 
-impl<'de> serde::de::Visitor<'de> for UniqueKeys {
+struct UniqueKeysVisitor;
+
+impl<'de> serde::de::Visitor<'de> for UniqueKeysVisitor {
     type Value = UniqueKeys;
 
     fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
         f.write_str("any JSON value")
     }
 
-    fn visit_bool<E>(self, _: bool) -> Result<Self, E> {
-        Ok(self)
+    fn visit_bool<E>(self, v: bool) -> Result<UniqueKeys, E> {
+        Ok(UniqueKeys(v.into()))
     }
-    fn visit_i64<E>(self, _: i64) -> Result<Self, E> {
-        Ok(self)
+    fn visit_i64<E>(self, v: i64) -> Result<UniqueKeys, E> {
+        Ok(UniqueKeys(v.into()))
     }
-    fn visit_u64<E>(self, _: u64) -> Result<Self, E> {
-        Ok(self)
+    fn visit_u64<E>(self, v: u64) -> Result<UniqueKeys, E> {
+        Ok(UniqueKeys(v.into()))
     }
-    fn visit_f64<E>(self, _: f64) -> Result<Self, E> {
-        Ok(self)
+    fn visit_f64<E>(self, v: f64) -> Result<UniqueKeys, E> {
+        // serde_json never hands a non-finite number to a visitor.
+        Ok(UniqueKeys(v.into()))
     }
-    fn visit_str<E>(self, _: &str) -> Result<Self, E> {
-        Ok(self)
+    fn visit_str<E>(self, v: &str) -> Result<UniqueKeys, E> {
+        Ok(UniqueKeys(v.into()))
     }
-    fn visit_unit<E>(self) -> Result<Self, E> {
-        Ok(self)
+    fn visit_string<E>(self, v: String) -> Result<UniqueKeys, E> {
+        Ok(UniqueKeys(v.into()))
+    }
+    fn visit_unit<E>(self) -> Result<UniqueKeys, E> {
+        Ok(UniqueKeys(serde_json::Value::Null))
     }
 
-    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<Self, A::Error> {
-        while seq.next_element::<UniqueKeys>()?.is_some() {}
-        Ok(self)
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<UniqueKeys, A::Error> {
+        let mut items = Vec::new();
+        while let Some(UniqueKeys(item)) = seq.next_element()? {
+            items.push(item);
+        }
+        Ok(UniqueKeys(items.into()))
     }
 
-    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> Result<Self, A::Error> {
-        let mut seen = std::collections::HashSet::new();
+    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> Result<UniqueKeys, A::Error> {
+        let mut object = serde_json::Map::new();
         while let Some(key) = map.next_key::<String>()? {
-            if !seen.insert(key.clone()) {
+            if object.contains_key(&key) {
                 return Err(serde::de::Error::custom(format!(
                     "the key `{}` appears twice in one object",
                     bedside_runtime::text::Escaped(&key)
                 )));
             }
-            map.next_value::<UniqueKeys>()?;
+            let UniqueKeys(value) = map.next_value()?;
+            object.insert(key, value);
         }
-        Ok(self)
+        Ok(UniqueKeys(object.into()))
     }
 }
 
