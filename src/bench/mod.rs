@@ -10,6 +10,7 @@ pub mod parallel;
 pub mod plots;
 pub mod profiles;
 pub mod recording;
+pub mod sim_speed;
 pub mod stats;
 pub mod table;
 pub mod timing;
@@ -27,9 +28,16 @@ use serde::Serialize;
 /// The built-in defaults with the process environment ignored: a benchmark must measure the
 /// same thing wherever it runs.
 pub fn hermetic_defaults() -> Result<BedsideSettings, crate::ConfigError> {
+    hermetic(&[])
+}
+
+/// The built-in defaults with compiled-in `profiles` over them, the environment ignored.
+pub fn hermetic(
+    profiles: &[crate::settings::Profile],
+) -> Result<BedsideSettings, crate::ConfigError> {
     let env = config::Environment::with_prefix(crate::settings::ENV_PREFIX)
         .source(Some(std::collections::HashMap::new()));
-    BedsideSettings::load_with_env(&[], env)
+    BedsideSettings::load_with_profiles_and_env(profiles, &[], env)
 }
 
 /// What to drive: a configuration (room, controller, simulated mechanics), where the robot starts

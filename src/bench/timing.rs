@@ -1,7 +1,7 @@
 //! `bedside bench timing`: the real control loop on the wall clock (simulator backend), both loop
-//! implementations in the same run, idle and with a CPU hog on the other core; and
-//! `bedside bench sim-speed`: how much faster than real time the simulator runs an hour of
-//! missions on a paused clock.
+//! implementations in the same run, idle and with a CPU hog on the other core. (`bench
+//! sim-speed`, the simulator on a paused clock, is [`super::sim_speed`]; it drives the same
+//! [`mission_script`].)
 //!
 //! Timings on a shared machine are noisy, so every figure is the median over repeated runs, the
 //! two implementations alternate run by run (so a burst of load hits both alike), and they are
@@ -271,7 +271,7 @@ pub(crate) async fn drive_the_script(robot: &Robot) {
     }
 }
 
-/// The missions a run (and the sim-speed hour) repeats: a fetch, a visit, a return home.
+/// The missions a run (and each sim-speed run) repeats: a fetch, a visit, a return home.
 pub fn mission_script() -> Vec<Mission> {
     let fetch = |item: &str, from: &str| Mission::Fetch {
         item: item.into(),
@@ -920,93 +920,6 @@ pub fn targets(options: Options, summaries: &[Summary]) -> Vec<String> {
         "µs",
     ));
     lines
-}
-
-/// What `bench sim-speed` measured.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SimSpeed {
-    pub simulated_s: f64,
-    pub wall_s: f64,
-    /// CPU seconds the process used: on a shared machine the wall time also counts the time
-    /// the process waited for a CPU, this does not.
-    pub cpu_s: f64,
-    pub missions: u64,
-    pub samples: u64,
-}
-
-impl SimSpeed {
-    pub fn factor(&self) -> f64 {
-        self.simulated_s / self.wall_s
-    }
-}
-
-/// Runs the mission script through the real mission queue and actors for `simulated` of
-/// simulated time on a paused clock (startup included in the wall time).
-pub fn sim_speed(simulated: Duration) -> Result<SimSpeed, String> {
-    let mut config = super::hermetic_defaults().map_err(|e| e.to_string())?;
-    config.missions.startup.clear();
-    config.validate().map_err(|e| e.to_string())?;
-    let runtime = tokio::runtime::Builder::new_current_thread()
-        .enable_time()
-        .start_paused(true)
-        .build()
-        .map_err(|e| e.to_string())?;
-    let wall0 = std::time::Instant::now();
-    let cpu0 = process_cpu_time();
-    let (missions, samples, simulated_s) = runtime.block_on(async {
-        let start = tokio::time::Instant::now();
-        let opened = open(&config).map_err(|e| e.to_string())?;
-        let robot = Robot::start(&config, opened.devices)
-            .await
-            .map_err(|e| e.to_string())?;
-        let mut events = robot.missions.subscribe();
-        let mut done = 0_u64;
-        'script: while start.elapsed() < simulated {
-            for mission in mission_script() {
-                let id = robot
-                    .missions
-                    .submit(mission)
-                    .await
-                    .map_err(|e| e.to_string())?;
-                loop {
-                    match events.recv().await {
-                        Ok(MissionEvent::Finished(record)) if record.id == id => {
-                            if !matches!(record.state, bedside_mission::MissionState::Done) {
-                                return Err(format!(
-                                    "mission {} did not complete: {:?}",
-                                    record.mission, record.state
-                                ));
-                            }
-                            done += 1;
-                            break;
-                        }
-                        Ok(_) => {}
-                        Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => {}
-                        Err(e) => return Err(e.to_string()),
-                    }
-                }
-                if start.elapsed() >= simulated {
-                    break 'script;
-                }
-            }
-        }
-        let samples = robot.sampler.latest().map_or(0, |s| s.seq);
-        let simulated_s = start.elapsed().as_secs_f64();
-        robot.shutdown().await;
-        Ok::<_, String>((done, samples, simulated_s))
-    })?;
-    let wall_s = wall0.elapsed().as_secs_f64();
-    let cpu_s = match (cpu0, process_cpu_time()) {
-        (Some(a), Some(b)) => (b - a).as_secs_f64(),
-        _ => f64::NAN,
-    };
-    Ok(SimSpeed {
-        simulated_s,
-        wall_s,
-        cpu_s,
-        missions,
-        samples,
-    })
 }
 
 #[cfg(test)]

@@ -194,6 +194,16 @@ impl BedsideSettings {
         Self::layered(&[], files, env)
     }
 
+    /// As [`BedsideSettings::load_with_profiles`], with the environment source given (a
+    /// benchmark's built-in robot is hermetic: an empty environment).
+    pub fn load_with_profiles_and_env(
+        profiles: &[Profile],
+        files: &[PathBuf],
+        env: Environment,
+    ) -> Result<Self, ConfigError> {
+        Self::layered(profiles, files, env)
+    }
+
     fn layered(
         profiles: &[Profile],
         files: &[PathBuf],

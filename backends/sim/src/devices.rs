@@ -34,13 +34,25 @@ struct Shared {
     epoch: Instant,
     faults: Faults,
     rangers: Rangers,
+    /// What the devices do to the world, while someone records it ([`SimHandle::start_log`]).
+    log: Option<WorldLog>,
 }
 
 impl Shared {
     /// Advances the world to the tokio instant `now`.
     fn advance_to(&mut self, now: Instant) {
         let elapsed = now.saturating_duration_since(self.epoch);
+        if let Some(log) = &mut self.log {
+            log.calls.push(WorldCall::AdvanceTo(elapsed));
+        }
         self.world.advance_to(elapsed);
+    }
+
+    fn set_command(&mut self, command: WheelPair<DriveCommand>) {
+        if let Some(log) = &mut self.log {
+            log.calls.push(WorldCall::Command(command));
+        }
+        self.world.set_command(command);
     }
 
     /// The bumpers as the runtime sees them: the world's switches and any injected press.
@@ -49,6 +61,64 @@ impl Shared {
             closed_mask: self.world.bumpers().closed_mask
                 | self.faults.pressed_bumpers(self.world.time()),
         }
+    }
+}
+
+/// What the devices did to the world, in order, from a copy of the world as it was when the log
+/// started: enough to do exactly the same physics again without the runtime around it. The
+/// sim-speed bench times the simulator's own share of a run this way (`bedside bench
+/// sim-speed`), and checks that the replay ends where the run did, bit for bit.
+#[derive(Debug, Clone)]
+pub struct WorldLog {
+    start: SimWorld,
+    calls: Vec<WorldCall>,
+    /// False once something changed the world that the log cannot repeat
+    /// ([`SimHandle::with_world`]'s closures).
+    replayable: bool,
+}
+
+/// One thing a device did to the world.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum WorldCall {
+    AdvanceTo(Duration),
+    Command(WheelPair<DriveCommand>),
+}
+
+impl WorldLog {
+    /// The world the log started from.
+    pub fn start(&self) -> &SimWorld {
+        &self.start
+    }
+
+    /// How many advances and commands the log holds.
+    pub fn len(&self) -> usize {
+        self.calls.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.calls.is_empty()
+    }
+
+    /// Whether [`WorldLog::replay`] repeats the run (nothing the log cannot repeat happened).
+    pub fn is_replayable(&self) -> bool {
+        self.replayable
+    }
+
+    /// Does the logged advances and commands again on `world` (the start world, or a variant of
+    /// it such as [`SimWorld::without_error_sources`]) and returns where it ends.
+    pub fn replay_on(&self, mut world: SimWorld) -> SimWorld {
+        for call in &self.calls {
+            match *call {
+                WorldCall::AdvanceTo(t) => world.advance_to(t),
+                WorldCall::Command(command) => world.set_command(command),
+            }
+        }
+        world
+    }
+
+    /// The run's physics again, from the start world.
+    pub fn replay(&self) -> SimWorld {
+        self.replay_on(self.start.clone())
     }
 }
 
@@ -112,6 +182,7 @@ impl Simulator {
             rangers: Rangers::new(sensors, &extras.ranging_noise),
             world,
             epoch: Instant::now(),
+            log: None,
         };
         Self {
             link: Link {
@@ -221,7 +292,7 @@ impl SimMotors {
             let silent = s.faults.drive_silent(s.world.time());
             let was_at_rest = s.world.is_at_rest();
             // A silent drive's own command watchdog brings it to zero drive.
-            s.world.set_command(if silent {
+            s.set_command(if silent {
                 WheelPair::splat(DriveCommand::STOP)
             } else {
                 command
@@ -422,9 +493,36 @@ impl SimHandle {
     /// have moved obstacles or changed the command. `f` must not call back into the simulator
     /// (the world is locked while it runs).
     pub fn with_world<R>(&self, f: impl FnOnce(&mut SimWorld) -> R) -> R {
-        let result = self.link.with(f);
+        let result = self.link.shared_at(Instant::now(), |s| {
+            if let Some(log) = &mut s.log {
+                log.replayable = false;
+            }
+            f(&mut s.world)
+        });
         self.link.changed.notify_waiters();
         result
+    }
+
+    /// Starts recording what the devices do to the world (advances and commands), from a copy of
+    /// the world as it is now; a log already running is replaced.
+    pub fn start_log(&self) {
+        self.link.shared_at(Instant::now(), |s| {
+            s.log = Some(WorldLog {
+                start: s.world.clone(),
+                calls: Vec::new(),
+                replayable: true,
+            });
+        });
+    }
+
+    /// Stops recording and returns the log (`None` if none was started).
+    pub fn take_log(&self) -> Option<WorldLog> {
+        self.link.shared_at(Instant::now(), |s| s.log.take())
+    }
+
+    /// The world as it is now (advanced to the present).
+    pub fn world(&self) -> SimWorld {
+        self.link.with(|w| w.clone())
     }
 }
 

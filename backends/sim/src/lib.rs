@@ -35,7 +35,7 @@ mod world;
 
 pub use contact::SECTORS as BUMPER_SECTORS;
 pub use devices::{
-    SimBumpers, SimCounters, SimExtras, SimHandle, SimMotors, SimRangeFinders, Simulator,
+    SimBumpers, SimCounters, SimExtras, SimHandle, SimMotors, SimRangeFinders, Simulator, WorldLog,
 };
 pub use faults::{ScheduledFault, SimFault};
 pub use settings::{

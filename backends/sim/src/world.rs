@@ -83,6 +83,9 @@ pub struct SimWorld {
     max_extra_friction: f64,
     max_radius_offset_mm: f64,
     max_ground_factor: f64,
+    /// Physics sub-steps taken so far (the simulator's unit of work, reported by the sim-speed
+    /// bench).
+    sub_steps: u64,
 }
 
 /// The slip process: its distribution and its seeded generator.
@@ -202,7 +205,34 @@ impl SimWorld {
             } else {
                 1.0
             },
+            sub_steps: 0,
         }
+    }
+
+    /// This world as it is, with every non-systematic error source taken out (slip, traction,
+    /// floor, tyre, backlash, encoder edges, Stribeck friction, castors) and the systematic ones
+    /// kept: what the sim-speed bench replays a run's physics on to tell the error sources' share
+    /// of the time from the sub-steps' own.
+    pub fn without_error_sources(&self) -> SimWorld {
+        SimWorld {
+            slip: None,
+            traction: None,
+            floor: None,
+            tyre: None,
+            backlash: None,
+            edges: None,
+            stribeck: None,
+            castors: None,
+            max_extra_friction: 0.0,
+            max_radius_offset_mm: 0.0,
+            max_ground_factor: 1.0,
+            ..self.clone()
+        }
+    }
+
+    /// Physics sub-steps taken since the world was built.
+    pub fn sub_steps(&self) -> u64 {
+        self.sub_steps
     }
 
     /// Advances by `dt` in sub-steps of `step` (the last one partial). A world at rest jumps.
@@ -227,6 +257,7 @@ impl SimWorld {
     }
 
     fn sub_step(&mut self, dt: f64) {
+        self.sub_steps += 1;
         let command = self.quantised;
         let friction = self.friction_per_wheel();
         let (motors, decays) = (&self.motors, &self.step_decays);

@@ -5,6 +5,7 @@ mod accuracy;
 mod drift;
 mod gains;
 mod recording;
+mod sim_speed;
 mod timing;
 mod voice;
 
@@ -76,12 +77,10 @@ pub enum BenchCommand {
         #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u8).range(0..=99))]
         priority: u8,
     },
-    /// How many times faster than real time the simulator runs an hour of missions (paused clock).
-    SimSpeed {
-        /// Simulated minutes of missions.
-        #[arg(long, default_value_t = 60, value_parser = clap::value_parser!(u64).range(1..=1440))]
-        minutes: u64,
-    },
+    /// How many times faster than real time the simulator runs missions on a paused clock, per
+    /// wall and per CPU second, in the error-free and the realistic world (or `--config`'s),
+    /// and where a simulated second's time goes; `--guard`: the regression check CI runs.
+    SimSpeed(sim_speed::SimSpeedArgs),
     /// Odometry drift over a day of fetch missions, with and without the home re-localisation:
     /// the true pose error after each mission and before and after each fix; table, CSV, SVG.
     /// Exits 1 if the p95 error at the day's end with fixes is over 10 mm.
@@ -160,9 +159,7 @@ pub fn main(command: BenchCommand) -> ExitCode {
             board_read_spi_hz: None,
             cpu_dma_latency_zero: false,
         }),
-        BenchCommand::SimSpeed { minutes } => {
-            timing::sim_speed(std::time::Duration::from_secs(minutes * 60))
-        }
+        BenchCommand::SimSpeed(args) => sim_speed::main(args),
         BenchCommand::Drift(args) => drift::main(&args),
         BenchCommand::Voice(args) => voice::main(args),
     }

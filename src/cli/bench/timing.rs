@@ -1,5 +1,4 @@
-//! `bedside bench timing` and `bench sim-speed`: the control loop on the wall clock, and the
-//! simulator against it.
+//! `bedside bench timing`: the control loop on the wall clock.
 
 use crate::cli::EXIT_FAILED;
 use std::process::ExitCode;
@@ -26,36 +25,6 @@ pub fn main(options: bedside::bench::timing::Options) -> ExitCode {
                     before.steal_share_until(&after) * 100.0
                 );
             }
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            eprintln!("the benchmark could not run: {e}");
-            ExitCode::from(EXIT_FAILED)
-        }
-    }
-}
-
-/// Measures how much faster than real time the simulator runs `simulated` time of missions.
-pub fn sim_speed(simulated: std::time::Duration) -> ExitCode {
-    use bedside::bench::timing;
-    say!("machine: {}", timing::machine());
-    match timing::sim_speed(simulated) {
-        Ok(speed) => {
-            say!(
-                "simulated {:.0} s ({} missions, {} samples) in {:.3} s of wall time ({:.3} s of CPU): {:.0}× real time, {:.0}× per CPU second (target ≥ 10000× real time: {})",
-                speed.simulated_s,
-                speed.missions,
-                speed.samples,
-                speed.wall_s,
-                speed.cpu_s,
-                speed.factor(),
-                speed.simulated_s / speed.cpu_s,
-                if speed.factor() >= 10_000.0 {
-                    "MET"
-                } else {
-                    "MISSED"
-                }
-            );
             ExitCode::SUCCESS
         }
         Err(e) => {
