@@ -24,9 +24,12 @@ pub struct SimSpeedArgs {
     /// Leave out the phase breakdown (one more run per world, and its replays).
     #[arg(long)]
     no_phases: bool,
+    /// Run one world only: `--config`'s, or without it the error-free one (for a profiler).
+    #[arg(long)]
+    alone: bool,
     /// The regression guard instead: the error-free simulator against a fixed reference
     /// workload, alternately in this process; exits 1 if their ratio is over its limit.
-    #[arg(long, conflicts_with_all = ["config", "minutes", "runs", "no_phases"])]
+    #[arg(long, conflicts_with_all = ["config", "minutes", "runs", "no_phases", "alone"])]
     guard: bool,
 }
 
@@ -35,14 +38,17 @@ pub fn main(args: SimSpeedArgs) -> ExitCode {
     if args.guard {
         return guard();
     }
-    let second = if args.config.is_empty() {
-        sim_speed::realistic()
-    } else {
-        sim_speed::configured(&args.config)
+    let worlds = match (args.config.is_empty(), args.alone) {
+        (true, true) => sim_speed::error_free().map(|w| vec![w]),
+        (true, false) => sim_speed::error_free().and_then(|e| Ok(vec![e, sim_speed::realistic()?])),
+        (false, true) => sim_speed::configured(&args.config).map(|w| vec![w]),
+        (false, false) => {
+            sim_speed::error_free().and_then(|e| Ok(vec![e, sim_speed::configured(&args.config)?]))
+        }
     };
-    let worlds = match (sim_speed::error_free(), second) {
-        (Ok(first), Ok(second)) => vec![first, second],
-        (Err(e), _) | (_, Err(e)) => return config_error(&e),
+    let worlds = match worlds {
+        Ok(worlds) => worlds,
+        Err(e) => return config_error(&e),
     };
     let options = sim_speed::Options {
         simulated: std::time::Duration::from_secs(args.minutes * 60),
