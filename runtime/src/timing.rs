@@ -164,9 +164,17 @@ pub struct Percentiles {
 
 /// A fixed-size histogram of durations (1 ns to 60 s, three significant digits). Recording never
 /// allocates, so the loop owns one and records into it every cycle.
+///
+/// A value equal to the one before is only counted, and the run of them goes into the histogram
+/// in one step when another value comes or the histogram is read: on a paused clock (`run
+/// --fast`, the simulator's benches) every duration the loop measures is zero, and recording
+/// each of them was a tenth of the runtime's own work per simulated sample. On a running clock
+/// two equal nanosecond durations are rare and the check costs a comparison.
 #[derive(Debug, Clone)]
 pub struct DurationHistogram {
     inner: Histogram<u64>,
+    /// The last value recorded (clamped, in ns) and how many times in a row, not yet in `inner`.
+    run: (u64, u64),
 }
 
 const HISTOGRAM_MAX_NS: u64 = 60_000_000_000;
@@ -182,44 +190,76 @@ impl DurationHistogram {
         // The bounds are constants that hdrhistogram accepts; the fallback is never taken.
         let inner = Histogram::new_with_bounds(1, HISTOGRAM_MAX_NS, 3)
             .unwrap_or_else(|_| Histogram::new(3).expect("3 significant figures are valid"));
-        Self { inner }
+        Self { inner, run: (0, 0) }
     }
 
     /// Records `d`, clamped into the histogram's range.
     pub fn record(&mut self, d: Duration) {
-        let ns = u64::try_from(d.as_nanos()).unwrap_or(u64::MAX);
-        self.inner.saturating_record(ns.max(1));
+        let ns = u64::try_from(d.as_nanos()).unwrap_or(u64::MAX).max(1);
+        if self.run.0 == ns {
+            self.run.1 += 1;
+        } else {
+            self.settle();
+            self.run = (ns, 1);
+        }
+    }
+
+    /// Puts the pending run of equal values into the histogram (reads see it either way; a
+    /// reader holding the histogram mutably settles it first and saves a copy).
+    pub fn settle(&mut self) {
+        let (ns, count) = std::mem::take(&mut self.run);
+        if count > 0 {
+            // Saturating, as recording them one by one did.
+            self.inner.saturating_record_n(ns, count);
+        }
+    }
+
+    /// The histogram with any pending run in it.
+    fn settled(&self) -> std::borrow::Cow<'_, Histogram<u64>> {
+        if self.run.1 == 0 {
+            std::borrow::Cow::Borrowed(&self.inner)
+        } else {
+            let mut inner = self.inner.clone();
+            inner.saturating_record_n(self.run.0, self.run.1);
+            std::borrow::Cow::Owned(inner)
+        }
     }
 
     /// Adds every value of `other` (for medians and totals over runs).
     pub fn add(&mut self, other: &DurationHistogram) {
+        self.settle();
         // Same bounds on both sides, so adding cannot fail.
         let _ = self.inner.add(&other.inner);
+        if other.run.1 > 0 {
+            self.inner.saturating_record_n(other.run.0, other.run.1);
+        }
     }
 
     pub fn len(&self) -> u64 {
-        self.inner.len()
+        self.inner.len() + self.run.1
     }
 
     pub fn is_empty(&self) -> bool {
-        self.inner.is_empty()
+        self.len() == 0
     }
 
     pub fn reset(&mut self) {
         self.inner.reset();
+        self.run = (0, 0);
     }
 
     pub fn percentiles(&self) -> Percentiles {
-        if self.inner.is_empty() {
+        if self.is_empty() {
             return Percentiles::default();
         }
+        let inner = self.settled();
         let us = |ns: u64| ns as f64 / 1000.0;
         Percentiles {
-            count: self.inner.len(),
-            p50_us: us(self.inner.value_at_quantile(0.5)),
-            p99_us: us(self.inner.value_at_quantile(0.99)),
-            p999_us: us(self.inner.value_at_quantile(0.999)),
-            max_us: us(self.inner.max()),
+            count: inner.len(),
+            p50_us: us(inner.value_at_quantile(0.5)),
+            p99_us: us(inner.value_at_quantile(0.99)),
+            p999_us: us(inner.value_at_quantile(0.999)),
+            max_us: us(inner.max()),
         }
     }
 }
@@ -414,6 +454,13 @@ impl LoopStats {
         self.cycles == 0
     }
 
+    /// Settles every histogram's pending run ([`DurationHistogram::settle`]).
+    pub fn settle(&mut self) {
+        self.lateness.settle();
+        self.latency.settle();
+        self.phases.iter_mut().for_each(DurationHistogram::settle);
+    }
+
     /// Empties the statistics in place, keeping the histograms' memory (no allocation).
     pub fn clear(&mut self) {
         self.lateness.reset();
@@ -531,20 +578,24 @@ impl LoopMetrics {
 
     /// The statistics so far (cycles still in the writer's spill appear at its next cycle).
     pub fn stats(&self) -> LoopStats {
-        self.shared
-            .stats
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .clone()
-    }
-
-    pub fn snapshot(&self) -> TimingSnapshot {
-        let mut snapshot = self
+        let mut stats = self
             .shared
             .stats
             .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .snapshot(self.shared.loop_kind, self.shared.period);
+            .unwrap_or_else(PoisonError::into_inner);
+        stats.settle();
+        stats.clone()
+    }
+
+    pub fn snapshot(&self) -> TimingSnapshot {
+        let mut stats = self
+            .shared
+            .stats
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner);
+        stats.settle();
+        let mut snapshot = stats.snapshot(self.shared.loop_kind, self.shared.period);
+        drop(stats);
         snapshot.loop_thread_cpu_s = self.thread_cpu();
         snapshot
     }
@@ -691,6 +742,36 @@ mod tests {
         // Out of range is clamped, not lost.
         h.record(Duration::from_secs(3600));
         assert_eq!(h.len(), 1001);
+    }
+
+    #[test]
+    fn a_run_of_equal_durations_counts_as_recorded_one_by_one_wherever_it_is_read() {
+        let values = [0, 0, 0, 5000, 5000, 0, 7, 7, 7, 7, 0, 0];
+        let mut runs = DurationHistogram::new();
+        let mut one_by_one = Histogram::<u64>::new_with_bounds(1, HISTOGRAM_MAX_NS, 3).unwrap();
+        for (i, ns) in values.into_iter().cycle().take(1200).enumerate() {
+            runs.record(Duration::from_nanos(ns));
+            one_by_one.record(ns.max(1)).unwrap();
+            if i % 97 == 0 {
+                assert_eq!(runs.len(), one_by_one.len());
+            }
+        }
+        let expected = |h: &Histogram<u64>| {
+            [0.5, 0.99, 0.999, 1.0].map(|q| h.value_at_quantile(q) as f64 / 1000.0)
+        };
+        let read = |p: Percentiles| [p.p50_us, p.p99_us, p.p999_us, p.max_us];
+        // Read unsettled (the pending run counted in a copy), then settled, then merged.
+        assert_eq!(read(runs.percentiles()), expected(&one_by_one));
+        assert_eq!(runs.percentiles().count, 1200);
+        runs.settle();
+        assert_eq!(read(runs.percentiles()), expected(&one_by_one));
+        let mut sum = DurationHistogram::new();
+        sum.record(Duration::from_nanos(3));
+        sum.add(&runs);
+        assert_eq!(sum.len(), 1201);
+        runs.reset();
+        assert!(runs.is_empty());
+        assert_eq!(runs.percentiles(), Percentiles::default());
     }
 
     #[test]
