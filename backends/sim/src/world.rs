@@ -23,7 +23,7 @@ use crate::stribeck::Stribeck;
 use crate::traction::Traction;
 use crate::tyre::Tyre;
 use bedside_runtime::hal::{BumperState, DriveCommand};
-use bedside_runtime::odometry::integrate_arc;
+use bedside_runtime::odometry::{TrigMemo, integrate_arc_with};
 use bedside_runtime::pose::Pose;
 use bedside_runtime::settings::{PlatformSettings, RoomSettings};
 use bedside_runtime::wheels::{Wheel, WheelPair};
@@ -34,6 +34,10 @@ use std::time::Duration;
 
 /// The longest bound [`SimWorld::time_until_possible_contact_change`] reports.
 const LONGEST_BOUND_S: f64 = 3600.0;
+
+/// Taken off the clearance's lower bound at every sub-step besides the distance moved: far more
+/// than the rounding of the clearance and of the distances summed into the bound (~10⁻¹² mm).
+const CLEARANCE_BOUND_SLACK_MM: f64 = 1e-9;
 
 /// The simulated platform, its motors and the obstacles around it.
 #[derive(Debug, Clone)]
@@ -58,9 +62,12 @@ pub struct SimWorld {
     /// `command` at the drive's resolution, kept with it (every sub-step reads it).
     quantised: WheelPair<f64>,
     pose: Pose,
-    /// Distance from the centre to the nearest obstacle at `pose`, kept with it (every sub-step
-    /// compares against it).
+    /// The sines of the last arc integrated: a straight run's next sub-step has the same heading.
+    trig: TrigMemo,
+    /// Distance from the centre to the nearest obstacle at `pose` where `clearance_exact`,
+    /// otherwise a lower bound of it (see [`SimWorld::sub_step`]).
     clearance_mm: f64,
+    clearance_exact: bool,
     path_mm: f64,
     /// The last sub-step was rejected against an obstacle; with nothing changed the next one would
     /// be too, so the world is at rest until a command, an obstacle or a load changes.
@@ -182,7 +189,9 @@ impl SimWorld {
             command: WheelPair::splat(DriveCommand::STOP),
             quantised: WheelPair::splat(0.0),
             pose: start,
+            trig: TrigMemo::default(),
             clearance_mm,
+            clearance_exact: true,
             path_mm: 0.0,
             blocked: false,
             bumpers,
@@ -309,18 +318,32 @@ impl SimWorld {
             }
         }
         let base = self.true_base_mm + self.tyre.as_ref().map_or(0.0, Tyre::base_offset_mm);
-        let pose = integrate_arc(&self.pose, travel.left, travel.right, base);
-        let before = self.clearance_mm;
-        let after = self.obstacles.clearance(pose.position());
-        // The wheels stall: the body stops within one sub-step's travel short of the rigid
-        // contact. Only motion *into* an obstacle is rejected, so a body that starts (or is
-        // boxed in) too close can still back out.
-        if after < self.rigid_radius_mm && after < before {
-            self.wheels.left.speed_rad_s = 0.0;
-            self.wheels.right.speed_rad_s = 0.0;
-            self.blocked = true;
-            return;
-        }
+        let pose = integrate_arc_with(&mut self.trig, &self.pose, travel.left, travel.right, base);
+        // The clearance decides something only within the body's radius of an obstacle: it
+        // stalls the wheels short of the rigid contact, and it closes switches. The clearance
+        // changes no faster than the centre moves (a distance to walls and boxes), so the last
+        // exact value less the distance moved since (taxicab: never less than the straight
+        // line) is a lower bound; while that bound is beyond the body's radius, neither test can
+        // come out otherwise than with the exact value, and the per-obstacle scan is skipped.
+        let moved = (pose.x_mm - self.pose.x_mm).abs() + (pose.y_mm - self.pose.y_mm).abs();
+        let bound = self.clearance_mm - moved - CLEARANCE_BOUND_SLACK_MM;
+        let after = if bound > self.body_radius_mm {
+            None
+        } else {
+            let before = self.exact_clearance();
+            let after = self.obstacles.clearance(pose.position());
+            // The wheels stall: the body stops within one sub-step's travel short of the rigid
+            // contact. Only motion *into* an obstacle is rejected, so a body that starts (or is
+            // boxed in) too close can still back out.
+            if after < self.rigid_radius_mm && after < before {
+                self.wheels.left.speed_rad_s = 0.0;
+                self.wheels.right.speed_rad_s = 0.0;
+                self.blocked = true;
+                (self.clearance_mm, self.clearance_exact) = (before, true);
+                return;
+            }
+            Some(after)
+        };
         self.wheels = next;
         self.pose = pose;
         if let Some(castors) = &mut self.castors {
@@ -329,18 +352,29 @@ impl SimWorld {
                 (travel.right - travel.left) / base,
             );
         }
-        self.clearance_mm = after;
+        (self.clearance_mm, self.clearance_exact) = (after.unwrap_or(bound), after.is_some());
         let centre_mm = ((travel.left + travel.right) / 2.0).abs();
         self.path_mm += centre_mm;
         self.commit_error_sources(rolled, lag, centre_mm);
         self.blocked = false;
         // A switch closes only for an obstacle within the body radius, and the nearest one is
-        // `after` away: beyond it none can be closed, and the per-obstacle scan is skipped.
-        self.bumpers = if after > self.body_radius_mm {
+        // at least `clearance_mm` away: beyond it none can be closed, and the per-obstacle scan
+        // is skipped.
+        self.bumpers = if self.clearance_mm > self.body_radius_mm {
             BumperState::default()
         } else {
             self.obstacles.bumpers(&self.pose, self.body_radius_mm)
         };
+    }
+
+    /// The distance from the centre to the nearest obstacle: the value kept, or, where only a
+    /// bound of it is kept, computed (the same value, a function of the pose alone).
+    fn exact_clearance(&self) -> f64 {
+        if self.clearance_exact {
+            self.clearance_mm
+        } else {
+            self.obstacles.clearance(self.pose.position())
+        }
     }
 
     /// Moves the error sources on after an accepted sub-step in which the wheels rolled `rolled`
@@ -540,6 +574,7 @@ impl SimWorld {
     fn obstacles_changed(&mut self) {
         self.blocked = false;
         self.clearance_mm = self.obstacles.clearance(self.pose.position());
+        self.clearance_exact = true;
         self.bumpers = self.obstacles.bumpers(&self.pose, self.body_radius_mm);
     }
 
@@ -564,7 +599,7 @@ impl SimWorld {
         if self.is_at_rest() {
             return None;
         }
-        let gap = self.clearance_mm - self.body_radius_mm;
+        let gap = self.exact_clearance() - self.body_radius_mm;
         if self.bumpers.any_closed() || gap.is_nan() || gap <= 0.0 {
             return Some(Duration::ZERO);
         }
