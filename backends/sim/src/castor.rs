@@ -42,7 +42,7 @@ use bedside_runtime::settings::Checker;
 use bedside_runtime::wheels::WheelPair;
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
-use std::f64::consts::PI;
+use std::f64::consts::{PI, TAU};
 
 /// Misalignment below which a castor's swivel friction is regularised (module docs).
 const STICK_RAD: f64 = 2.0 * PI / 180.0;
@@ -115,11 +115,19 @@ struct Castor {
     y_mm: f64,
     /// Heading `φ` in the platform frame, (−π, π].
     heading_rad: f64,
+    /// `heading_rad.sin_cos()`, kept with it: every sub-step reads it twice (the loads before
+    /// the step, the swivel after it) and changes it once.
+    trig: (f64, f64),
     /// `T/d`, a fraction of full drive.
     swivel: f64,
 }
 
 impl Castor {
+    fn set_heading(&mut self, heading_rad: f64) {
+        self.heading_rad = heading_rad;
+        self.trig = heading_rad.sin_cos();
+    }
+
     /// The swivel axis's velocity (platform frame) for the platform's speed and yaw rate.
     fn velocity(&self, speed_mm_s: f64, yaw_rad_s: f64) -> (f64, f64) {
         (speed_mm_s - yaw_rad_s * self.y_mm, yaw_rad_s * self.x_mm)
@@ -143,12 +151,15 @@ impl Castors {
             let swivel = (settings.swivel_load
                 * (1.0 + settings.spread * bounded_normal(&mut rng)))
             .max(0.0);
-            Castor {
+            let mut castor = Castor {
                 x_mm: -settings.offset_mm,
                 y_mm,
-                heading_rad: wrap(rng.random_range(-PI..PI)),
+                heading_rad: 0.0,
+                trig: (0.0, 1.0),
                 swivel,
-            }
+            };
+            castor.set_heading(wrap(rng.random_range(-PI..PI)));
+            castor
         };
         let half = settings.spacing_mm / 2.0;
         Castors {
@@ -170,7 +181,7 @@ impl Castors {
             if v < STILL_MM_S {
                 continue;
             }
-            let (sin, cos) = c.heading_rad.sin_cos();
+            let (sin, cos) = c.trig;
             let rolling = vx * cos + vy * sin;
             let swivel_rate = (vy * cos - vx * sin) / self.trail_mm - yaw_rad_s;
             let stick_rate = v * STICK_RAD.sin() / self.trail_mm;
@@ -198,8 +209,10 @@ impl Castors {
     pub fn commit(&mut self, forward_mm: f64, yaw_rad: f64) {
         for c in &mut self.castors {
             let (dx, dy) = c.velocity(forward_mm, yaw_rad);
-            let (sin, cos) = c.heading_rad.sin_cos();
-            c.heading_rad = wrap(c.heading_rad + (dy * cos - dx * sin) / self.trail_mm - yaw_rad);
+            let (sin, cos) = c.trig;
+            c.set_heading(wrap(
+                c.heading_rad + (dy * cos - dx * sin) / self.trail_mm - yaw_rad,
+            ));
         }
     }
 
@@ -212,15 +225,22 @@ impl Castors {
     #[cfg(test)]
     pub fn set_headings(&mut self, headings: [f64; 2]) {
         for (c, h) in self.castors.iter_mut().zip(headings) {
-            c.heading_rad = wrap(h);
+            c.set_heading(wrap(h));
         }
     }
 }
 
-/// `angle` in (−π, π].
+/// `angle` in (−π, π]: `angle.rem_euclid(2π)`, less 2π above π. The remainder's division is
+/// skipped where it is `angle` itself (|angle| < 2π: every sub-step's heading), so the result is
+/// the same bit for bit (`wrapping_is_rem_euclid_bit_for_bit`).
 fn wrap(angle: f64) -> f64 {
-    let a = angle.rem_euclid(2.0 * PI);
-    if a > PI { a - 2.0 * PI } else { a }
+    let r = if angle.abs() < TAU {
+        angle
+    } else {
+        angle % TAU
+    };
+    let a = if r < 0.0 { r + TAU } else { r };
+    if a > PI { a - TAU } else { a }
 }
 
 #[cfg(test)]
@@ -242,6 +262,30 @@ mod tests {
         let mut c = Castors::new(&settings(), 600.0, 1);
         c.set_headings(headings);
         c
+    }
+
+    #[test]
+    fn wrapping_is_rem_euclid_bit_for_bit() {
+        let reference = |angle: f64| {
+            let a = angle.rem_euclid(2.0 * PI);
+            if a > PI { a - 2.0 * PI } else { a }
+        };
+        let specials = [
+            0.0,
+            -0.0,
+            PI,
+            -PI,
+            TAU,
+            -TAU,
+            1e-300,
+            -1e-300,
+            7.0 * PI,
+            f64::NAN,
+        ];
+        let spread = (-40_000..40_000).map(|i| f64::from(i) * 4.1e-4);
+        for angle in specials.into_iter().chain(spread) {
+            assert_eq!(wrap(angle).to_bits(), reference(angle).to_bits(), "{angle}");
+        }
     }
 
     /// Drives straight ahead `mm` in 0.5 mm steps.
