@@ -23,6 +23,7 @@ use bedside_runtime::wheels::{Wheel, WheelPair};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+use std::cell::RefCell;
 
 /// `[sim.encoder]`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -44,11 +45,34 @@ impl EncoderSettings {
     }
 }
 
+/// Stream numbers read at once: one ChaCha buffer of four blocks (64 words), the numbers of 16
+/// neighbouring edges of either sign.
+const WINDOW: usize = 32;
+
 /// The edges of both encoders.
 #[derive(Debug, Clone)]
 pub(crate) struct Edges {
     jitter: f64,
     streams: WheelPair<ChaCha8Rng>,
+    /// Each wheel's last window of its stream. An edge's number is the same wherever it is read
+    /// from; seeking the stream for every edge (a ChaCha buffer each time) was most of the
+    /// simulator's time in a counter read, and a wheel's next edges lie in the window it read.
+    windows: WheelPair<RefCell<Window>>,
+}
+
+/// The stream's numbers `first .. first + WINDOW`.
+#[derive(Debug, Clone)]
+struct Window {
+    first: u64,
+    numbers: [u64; WINDOW],
+}
+
+impl Window {
+    /// None read yet: no index is at `u64::MAX`, the last of a window that would start there.
+    const EMPTY: Window = Window {
+        first: u64::MAX,
+        numbers: [0; WINDOW],
+    };
 }
 
 impl Edges {
@@ -56,17 +80,23 @@ impl Edges {
         Edges {
             jitter: settings.edge_jitter,
             streams: wheel_streams(seed, Source::Encoder),
+            windows: WheelPair::new(RefCell::new(Window::EMPTY), RefCell::new(Window::EMPTY)),
         }
     }
 
     /// Edge `k`'s offset from its nominal place, in pulses.
     fn offset(&self, wheel: Wheel, k: i64) -> f64 {
-        let mut rng = self.streams.get(wheel).clone();
-        // Zig-zag: edges 0, −1, 1, −2, … take words 0, 2, 4, 6, … of the stream.
+        // Zig-zag: edges 0, −1, 1, −2, … take the stream's 64-bit numbers 0, 1, 2, 3, …
         let index = ((k << 1) ^ (k >> 63)) as u64;
-        rng.set_word_pos(u128::from(index) * 2);
-        let u = (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
-        self.jitter * (2.0 * u - 1.0)
+        let first = index - index % WINDOW as u64;
+        let mut window = self.windows.get(wheel).borrow_mut();
+        if window.first != first {
+            let mut rng = self.streams.get(wheel).clone();
+            rng.set_word_pos(u128::from(first) * 2);
+            window.first = first;
+            window.numbers = std::array::from_fn(|_| rng.next_u64());
+        }
+        self.jitter * unit_interval(window.numbers[(index - first) as usize])
     }
 
     /// The count at `pulses` nominal pulses of wheel angle: the number of edges passed.
@@ -83,9 +113,47 @@ impl Edges {
     }
 }
 
+/// A 64-bit random number as a uniform value in [−1, 1).
+fn unit_interval(number: u64) -> f64 {
+    let u = (number >> 11) as f64 / (1u64 << 53) as f64;
+    2.0 * u - 1.0
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_edge_is_where_seeking_its_own_number_puts_it_in_any_order_of_reads() {
+        let e = edges(0.15, 9);
+        let seeking = |wheel: Wheel, k: i64| {
+            let mut rng = e.streams.get(wheel).clone();
+            let index = ((k << 1) ^ (k >> 63)) as u64;
+            rng.set_word_pos(u128::from(index) * 2);
+            e.jitter * unit_interval(rng.next_u64())
+        };
+        let forward = -300..300_i64;
+        let jumps = [
+            5_000_000,
+            -17,
+            3,
+            4_000_000_000,
+            -4_000_000_000,
+            16,
+            15,
+            0,
+            -1,
+        ];
+        for k in forward.chain(jumps).chain((-300..300).rev()) {
+            for wheel in Wheel::BOTH {
+                assert_eq!(
+                    e.offset(wheel, k).to_bits(),
+                    seeking(wheel, k).to_bits(),
+                    "{k}"
+                );
+            }
+        }
+    }
 
     fn edges(jitter: f64, seed: u64) -> Edges {
         Edges::new(
