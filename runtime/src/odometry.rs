@@ -7,25 +7,11 @@
 use crate::geometry::Geometry;
 use crate::pose::Pose;
 use crate::wheels::WheelPair;
-use nalgebra::{Matrix2, Rotation2, Vector2};
+use nalgebra::{Rotation2, Vector2};
 
 /// Moves `pose` along the arc that the wheels' contact points trace when they travel `left_mm` and
 /// `right_mm` on a platform of wheel base `wheel_base_mm`.
 pub fn integrate_arc(pose: &Pose, left_mm: f64, right_mm: f64, wheel_base_mm: f64) -> Pose {
-    integrate_arc_with(&mut Trig, pose, left_mm, right_mm, wheel_base_mm)
-}
-
-/// [`integrate_arc`], taking its sines from `trig`: a caller that integrates many short arcs one
-/// after the other (the simulator, every physics sub-step) passes a [`TrigMemo`], which gives the
-/// same values without computing them again where an angle repeats bit for bit — a straight run
-/// keeps its heading exactly, and a steady turn its half-angle.
-pub fn integrate_arc_with(
-    trig: &mut impl ArcTrig,
-    pose: &Pose,
-    left_mm: f64,
-    right_mm: f64,
-    wheel_base_mm: f64,
-) -> Pose {
     let ds = (left_mm + right_mm) / 2.0;
     let dtheta = (right_mm - left_mm) / wheel_base_mm;
     // Chord of the arc: length ds·sinc(dθ/2), direction θ + dθ/2.
@@ -33,68 +19,14 @@ pub fn integrate_arc_with(
     let chord = if half.abs() < 1e-9 {
         ds * (1.0 - half * half / 6.0)
     } else {
-        ds * trig.sin(half) / half
+        ds * half.sin() / half
     };
-    // What `Rotation2::new` builds from the same sine and cosine.
-    let (sin, cos) = trig.sin_cos(pose.heading_rad + half);
-    let rotation = Rotation2::from_matrix_unchecked(Matrix2::new(cos, -sin, sin, cos));
-    let step = rotation * Vector2::new(chord, 0.0);
+    let step = Rotation2::new(pose.heading_rad + half) * Vector2::new(chord, 0.0);
     Pose::new(
         pose.x_mm + step.x,
         pose.y_mm + step.y,
         pose.heading_rad + dtheta,
     )
-}
-
-/// The sine and cosine an arc step needs.
-pub trait ArcTrig {
-    fn sin(&mut self, x: f64) -> f64;
-    fn sin_cos(&mut self, x: f64) -> (f64, f64);
-}
-
-/// Computes every value.
-struct Trig;
-
-impl ArcTrig for Trig {
-    fn sin(&mut self, x: f64) -> f64 {
-        x.sin()
-    }
-
-    fn sin_cos(&mut self, x: f64) -> (f64, f64) {
-        x.sin_cos()
-    }
-}
-
-/// Remembers the last argument of each function and its value, and gives that value again for
-/// the same argument (compared bit for bit, so the result is the one computing it would give).
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct TrigMemo {
-    sin: Option<(u64, f64)>,
-    sin_cos: Option<(u64, (f64, f64))>,
-}
-
-impl ArcTrig for TrigMemo {
-    fn sin(&mut self, x: f64) -> f64 {
-        match self.sin {
-            Some((arg, value)) if arg == x.to_bits() => value,
-            _ => {
-                let value = x.sin();
-                self.sin = Some((x.to_bits(), value));
-                value
-            }
-        }
-    }
-
-    fn sin_cos(&mut self, x: f64) -> (f64, f64) {
-        match self.sin_cos {
-            Some((arg, value)) if arg == x.to_bits() => value,
-            _ => {
-                let value = x.sin_cos();
-                self.sin_cos = Some((x.to_bits(), value));
-                value
-            }
-        }
-    }
 }
 
 /// Dead reckoning from cumulative wheel counts.
@@ -210,51 +142,6 @@ mod tests {
         }
         assert!(one.error_of(&many).distance_mm < 1e-9);
         assert!(one.error_of(&many).heading_rad.abs() < 1e-12);
-    }
-
-    #[test]
-    fn a_memo_gives_the_arcs_the_computed_sines_bit_for_bit() {
-        // Straight runs (the same heading again), steady turns (the same half-angle again) and
-        // arcs that change both, one after the other.
-        let mut memo = TrigMemo::default();
-        let (mut plain, mut memoised) = (Pose::new(10.0, -5.0, 0.7), Pose::new(10.0, -5.0, 0.7));
-        for i in 0..3000 {
-            let (left, right) = match i % 300 {
-                0..100 => (0.6, 0.6),
-                100..200 => (-0.3, 0.3),
-                _ => (0.6 + f64::from(i % 7) * 1e-3, 0.6),
-            };
-            plain = integrate_arc(&plain, left, right, 600.0);
-            memoised = integrate_arc_with(&mut memo, &memoised, left, right, 600.0);
-            assert_eq!(
-                (
-                    plain.x_mm.to_bits(),
-                    plain.y_mm.to_bits(),
-                    plain.heading_rad.to_bits()
-                ),
-                (
-                    memoised.x_mm.to_bits(),
-                    memoised.y_mm.to_bits(),
-                    memoised.heading_rad.to_bits()
-                ),
-                "arc {i}"
-            );
-        }
-    }
-
-    #[test]
-    fn the_rotation_from_a_sine_and_cosine_is_the_one_rotation2_new_builds() {
-        for i in -2000..2000 {
-            let angle = f64::from(i) * 1.7e-3;
-            let (sin, cos) = angle.sin_cos();
-            let built = Rotation2::from_matrix_unchecked(Matrix2::new(cos, -sin, sin, cos));
-            let chord = Vector2::new(0.37 + f64::from(i), 0.0);
-            let (a, b) = (Rotation2::new(angle) * chord, built * chord);
-            assert_eq!(
-                (a.x.to_bits(), a.y.to_bits()),
-                (b.x.to_bits(), b.y.to_bits())
-            );
-        }
     }
 
     #[test]

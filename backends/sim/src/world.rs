@@ -23,7 +23,7 @@ use crate::stribeck::Stribeck;
 use crate::traction::Traction;
 use crate::tyre::Tyre;
 use bedside_runtime::hal::{BumperState, DriveCommand};
-use bedside_runtime::odometry::{TrigMemo, integrate_arc_with};
+use bedside_runtime::odometry::integrate_arc;
 use bedside_runtime::pose::Pose;
 use bedside_runtime::settings::{PlatformSettings, RoomSettings};
 use bedside_runtime::wheels::{Wheel, WheelPair};
@@ -62,8 +62,6 @@ pub struct SimWorld {
     /// `command` at the drive's resolution, kept with it (every sub-step reads it).
     quantised: WheelPair<f64>,
     pose: Pose,
-    /// The sines of the last arc integrated: a straight run's next sub-step has the same heading.
-    trig: TrigMemo,
     /// Distance from the centre to the nearest obstacle at `pose` where `clearance_exact`,
     /// otherwise a lower bound of it (see [`SimWorld::sub_step`]).
     clearance_mm: f64,
@@ -189,7 +187,6 @@ impl SimWorld {
             command: WheelPair::splat(DriveCommand::STOP),
             quantised: WheelPair::splat(0.0),
             pose: start,
-            trig: TrigMemo::default(),
             clearance_mm,
             clearance_exact: true,
             path_mm: 0.0,
@@ -318,7 +315,7 @@ impl SimWorld {
             }
         }
         let base = self.true_base_mm + self.tyre.as_ref().map_or(0.0, Tyre::base_offset_mm);
-        let pose = integrate_arc_with(&mut self.trig, &self.pose, travel.left, travel.right, base);
+        let pose = integrate_arc(&self.pose, travel.left, travel.right, base);
         // The clearance decides something only within the body's radius of an obstacle: it
         // stalls the wheels short of the rigid contact, and it closes switches. The clearance
         // changes no faster than the centre moves (a distance to walls and boxes), so the last
