@@ -70,7 +70,12 @@ impl Cadence {
     pub fn wake(&mut self, now: Instant) -> Wake {
         let deadline = self.next;
         let lateness = now.saturating_duration_since(deadline);
-        let missed = (lateness.as_nanos() / self.period.as_nanos()) as u64;
+        // Nearly every wake is less than a period late: no 128-bit division for those.
+        let missed = if lateness < self.period {
+            0
+        } else {
+            (lateness.as_nanos() / self.period.as_nanos()) as u64
+        };
         self.next = match u32::try_from(missed + 1) {
             Ok(periods) => deadline + self.period * periods,
             // Billions of periods asleep (a suspended machine): start a fresh grid.
@@ -87,7 +92,13 @@ impl Cadence {
 
 /// Whether a cycle overran: its work did not end before the next deadline.
 pub fn is_overrun(wake: &Wake, finished: Instant) -> bool {
-    finished >= wake.deadline + period_of(wake)
+    // With no tick missed, the deadline a period after this one is the next one.
+    let due = if wake.missed == 0 {
+        wake.next_deadline
+    } else {
+        wake.deadline + period_of(wake)
+    };
+    finished >= due
 }
 
 /// The period implied by a wake (its next deadline less the skipped ones).
