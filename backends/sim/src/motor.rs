@@ -44,7 +44,6 @@ pub(crate) struct StepDecay {
 
 impl StepDecay {
     /// No cached step: every length is computed.
-    #[cfg(test)]
     pub const NONE: StepDecay = StepDecay {
         dt: f64::NAN,
         exp: f64::NAN,
@@ -77,9 +76,19 @@ impl Motor {
     }
 
     /// The wheel state after `dt` seconds under command `u` (already quantised) and friction `f`.
-    #[cfg(test)]
     pub fn advance(&self, wheel: WheelState, u: f64, f: f64, dt: f64) -> WheelState {
         self.advance_with(wheel, u, f, dt, &StepDecay::NONE)
+    }
+
+    /// When a turning wheel under `u` and `f` reaches zero speed, if its target lies beyond zero:
+    /// where its speed has a kink (it stops, or starts the other way).
+    pub fn zero_crossing(&self, wheel: WheelState, u: f64, f: f64) -> Option<f64> {
+        if wheel.speed_rad_s == 0.0 {
+            return None;
+        }
+        let target = self.full_speed_rad_s * (u - f * wheel.speed_rad_s.signum());
+        (target * wheel.speed_rad_s < 0.0)
+            .then(|| self.time_constant_s * (1.0 - wheel.speed_rad_s / target).ln())
     }
 
     /// As `advance`, with the decay of the usual step length precomputed.

@@ -20,7 +20,9 @@ pub const MAX_MOTOR_TIME_CONSTANT_MS: f64 = 1e9;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SimSettings {
-    /// Physics sub-step in milliseconds, (0, 20]: the resolution of contact detection.
+    /// Physics sub-step in milliseconds, (0, 20]: the resolution of contact detection, and the
+    /// step of a world whose error sources evolve sub-step by sub-step. A world without them
+    /// advances in exact steps wherever no obstacle is within reach (`SimWorld::advance`).
     pub step_ms: f64,
     /// First-order time constant of each wheel motor.
     pub motor_time_constant_ms: f64,

@@ -18,6 +18,7 @@ use crate::contact::Obstacles;
 use crate::encoder::Edges;
 use crate::floor::Floor;
 use crate::motor::{Motor, StepDecay, WheelState};
+use crate::settings::LoadKind;
 use crate::settings::{BoxSettings, LoadSettings, SimSettings, SlipSettings};
 use crate::stribeck::Stribeck;
 use crate::traction::Traction;
@@ -38,6 +39,17 @@ const LONGEST_BOUND_S: f64 = 3600.0;
 /// Taken off the clearance's lower bound at every sub-step besides the distance moved: far more
 /// than the rounding of the clearance and of the distances summed into the bound (~10⁻¹² mm).
 const CLEARANCE_BOUND_SLACK_MM: f64 = 1e-9;
+
+/// Gauss–Legendre nodes on [−1, 1] and their weights, four points: exact for polynomials up to
+/// degree 7. The integrands of an exact step ([`SimWorld::exact_step`]) are smooth sums of the
+/// motors' exponentials between their kinks, over a sample period or less, well under the motors'
+/// time constant: the quadrature's error there is below 10⁻⁹ mm.
+const GAUSS_LEGENDRE_4: [(f64, f64); 4] = [
+    (-0.861_136_311_594_052_6, 0.347_854_845_137_453_9),
+    (-0.339_981_043_584_856_3, 0.652_145_154_862_546_1),
+    (0.339_981_043_584_856_3, 0.652_145_154_862_546_1),
+    (0.861_136_311_594_052_6, 0.347_854_845_137_453_9),
+];
 
 /// The simulated platform, its motors and the obstacles around it.
 #[derive(Debug, Clone)]
@@ -89,8 +101,13 @@ pub struct SimWorld {
     max_radius_offset_mm: f64,
     max_ground_factor: f64,
     /// Physics sub-steps taken so far (the simulator's unit of work, reported by the sim-speed
-    /// bench).
+    /// bench), exact steps included.
     sub_steps: u64,
+    /// Whether nothing in this world depends on the length of a sub-step, so that a stretch far
+    /// from every obstacle can be advanced in one exact step ([`SimWorld::exact_step`]).
+    exact_steps: bool,
+    /// Fixed sub-steps everywhere, whatever the world ([`SimWorld::with_fixed_steps`]).
+    fixed_steps_only: bool,
 }
 
 /// The slip process: its distribution and its seeded generator.
@@ -165,7 +182,7 @@ impl SimWorld {
             + settings
                 .castor
                 .map_or(0.0, |c| c.max_load(platform.wheel_base_mm));
-        Self {
+        let mut world = Self {
             step,
             step_decays: motors.map(|m| StepDecay::new(&m, step.as_secs_f64())),
             motors,
@@ -212,7 +229,31 @@ impl SimWorld {
                 1.0
             },
             sub_steps: 0,
-        }
+            exact_steps: false,
+            fixed_steps_only: false,
+        };
+        world.refresh_exact_steps();
+        world
+    }
+
+    /// Sets `exact_steps`: a world takes fixed sub-steps of `step` wherever something in it
+    /// evolves per sub-step — every non-systematic error source does (slip and the tyres draw
+    /// per sub-step, the castors swivel, the floor's bumps and Stribeck friction act on the motors
+    /// from one sub-step to the next) — or acts at a point of the path (a step or ramp load), or
+    /// the two motors differ in time constant (the centre's speed then has no closed-form zero,
+    /// which the path length needs). Otherwise the motors' solution and the pose's quadrature are
+    /// exact over any stretch, and only contact needs the fine step.
+    fn refresh_exact_steps(&mut self) {
+        self.exact_steps = !self.fixed_steps_only
+            && self.slip.is_none()
+            && self.traction.is_none()
+            && self.floor.is_none()
+            && self.tyre.is_none()
+            && self.backlash.is_none()
+            && self.stribeck.is_none()
+            && self.castors.is_none()
+            && self.motors.left.time_constant_s == self.motors.right.time_constant_s
+            && self.loads.iter().all(|l| l.kind == LoadKind::Constant);
     }
 
     /// This world as it is, with every non-systematic error source taken out (slip, traction,
@@ -220,7 +261,7 @@ impl SimWorld {
     /// kept: what the sim-speed bench replays a run's physics on to tell the error sources' share
     /// of the time from the sub-steps' own.
     pub fn without_error_sources(&self) -> SimWorld {
-        SimWorld {
+        let mut world = SimWorld {
             slip: None,
             traction: None,
             floor: None,
@@ -233,7 +274,22 @@ impl SimWorld {
             max_radius_offset_mm: 0.0,
             max_ground_factor: 1.0,
             ..self.clone()
-        }
+        };
+        world.refresh_exact_steps();
+        world
+    }
+
+    /// The same world, always in fixed sub-steps of `step` (the simulator as it was before
+    /// exact steps: for comparing the two).
+    pub fn with_fixed_steps(mut self) -> SimWorld {
+        self.fixed_steps_only = true;
+        self.refresh_exact_steps();
+        self
+    }
+
+    /// Whether stretches far from obstacles are advanced in one exact step.
+    pub fn takes_exact_steps(&self) -> bool {
+        self.exact_steps
     }
 
     /// Physics sub-steps taken since the world was built.
@@ -241,7 +297,9 @@ impl SimWorld {
         self.sub_steps
     }
 
-    /// Advances by `dt` in sub-steps of `step` (the last one partial). A world at rest jumps.
+    /// Advances by `dt`: a world at rest jumps; far from every obstacle, where the world allows
+    /// it, in one exact step; otherwise (and within reach of an obstacle) in sub-steps of `step`,
+    /// the last one partial.
     pub fn advance(&mut self, dt: Duration) {
         let end = self.time.saturating_add(dt);
         while self.time < end {
@@ -249,10 +307,161 @@ impl SimWorld {
                 self.time = end;
                 return;
             }
-            let h = (end - self.time).min(self.step);
-            self.sub_step(h.as_secs_f64());
+            let remaining = end - self.time;
+            let h = match self.exact_stretch(remaining) {
+                Some((h, clearance_mm)) => {
+                    self.exact_step(h.as_secs_f64(), clearance_mm);
+                    h
+                }
+                None => {
+                    let h = remaining.min(self.step);
+                    self.sub_step(h.as_secs_f64());
+                    h
+                }
+            };
             self.time += h;
         }
+    }
+
+    /// How much of `remaining` one exact step may take, and the clearance it starts from: all
+    /// of it while the body provably stays beyond its radius of every obstacle (the clearance
+    /// against the farthest the centre can get: the faster rim's speed bound over the stretch),
+    /// the part up to where contact becomes possible if that is longer than a fixed sub-step,
+    /// else none.
+    fn exact_stretch(&self, remaining: Duration) -> Option<(Duration, f64)> {
+        if !self.exact_steps {
+            return None;
+        }
+        let clearance_mm = self.exact_clearance();
+        let room = clearance_mm - self.body_radius_mm - CLEARANCE_BOUND_SLACK_MM;
+        if room.is_nan() || room <= 0.0 {
+            return None;
+        }
+        let command = self.quantised;
+        let friction = self.friction_per_wheel();
+        let bound = |w: Wheel| {
+            let (motor, wheel) = (self.motors.get(w), self.wheels.get(w));
+            let target = motor.full_speed_rad_s * (command.get(w).abs() + friction.get(w));
+            wheel.speed_rad_s.abs().max(target) * self.true_radius_mm.get(w)
+        };
+        let speed_mm_s = bound(Wheel::Left).max(bound(Wheel::Right));
+        if speed_mm_s * remaining.as_secs_f64() < room {
+            return Some((remaining, clearance_mm));
+        }
+        // A little short of the bound, so that rounding the time to nanoseconds cannot cross it.
+        let reach = Duration::try_from_secs_f64(room / speed_mm_s * 0.999).ok()?;
+        (reach > self.step).then_some((reach, clearance_mm))
+    }
+
+    /// Advances `dt` seconds in one step, exactly: each motor's own solution over the whole
+    /// stretch (the command and friction are constant in it), and the pose by quadrature of the
+    /// centre's velocity along the heading the wheels' travel makes — split where a motor's speed
+    /// or the centre's has a kink or changes sign, so that every piece is smooth and the path
+    /// length sums its pieces' travel. The fixed sub-steps' arcs take each 2 ms as a constant
+    /// curvature; this integrates the curvature as it changes (the two agree to ~10⁻⁵ mm over a
+    /// mission, and the counts to the pulse).
+    fn exact_step(&mut self, dt: f64, clearance_mm: f64) {
+        self.sub_steps += 1;
+        let command = self.quantised;
+        let friction = self.friction_per_wheel();
+        let (start, motors) = (self.wheels, self.motors);
+        let at = |t: f64| {
+            WheelPair::new(
+                motors
+                    .left
+                    .advance(start.left, command.left, friction.left, t),
+                motors
+                    .right
+                    .advance(start.right, command.right, friction.right, t),
+            )
+        };
+        let radius = self.true_radius_mm;
+        let base = self.true_base_mm;
+        // Each wheel's travel and the centre's velocity `t` seconds into the step.
+        let travel_at = |w: &WheelPair<WheelState>| {
+            w.zip_with(start, |n, o| n.angle_rad - o.angle_rad)
+                .zip_with(radius, |angle, r| angle * r)
+        };
+        let velocity = |w: &WheelPair<WheelState>| {
+            (w.left.speed_rad_s * radius.left + w.right.speed_rad_s * radius.right) / 2.0
+        };
+        let mut kinks: Vec<f64> = Wheel::BOTH
+            .iter()
+            .filter_map(|&w| {
+                motors
+                    .get(w)
+                    .zero_crossing(*start.get(w), *command.get(w), *friction.get(w))
+            })
+            .filter(|&t| t > 0.0 && t < dt)
+            .collect();
+        kinks.sort_by(f64::total_cmp);
+        kinks.push(dt);
+        let heading = self.pose.heading_rad;
+        let (mut dx, mut dy, mut path, mut from) = (0.0, 0.0, 0.0, 0.0);
+        let mut from_travel = WheelPair::splat(0.0);
+        for to in kinks {
+            // Within a piece both speeds are ω* + (ω0 − ω*)·e^{−t/τ} with one τ: so is the
+            // centre's, whose sign change (if any) splits the path's sum.
+            let state = at(from);
+            let target = |w: Wheel| {
+                let s = *state.get(w);
+                let u = *command.get(w);
+                let f = *friction.get(w);
+                let turning = if s.speed_rad_s == 0.0 {
+                    u
+                } else {
+                    s.speed_rad_s
+                };
+                if s.speed_rad_s == 0.0 && Motor::holds(u, f) {
+                    0.0
+                } else {
+                    motors.get(w).full_speed_rad_s * (u - f * turning.signum())
+                }
+            };
+            let steady =
+                (target(Wheel::Left) * radius.left + target(Wheel::Right) * radius.right) / 2.0;
+            let transient = velocity(&state) - steady;
+            let tau = motors.left.time_constant_s;
+            let turn = -steady / transient;
+            let mut ends = vec![to];
+            if transient != 0.0 && turn > 0.0 && turn < 1.0 {
+                let reverses = from - tau * turn.ln();
+                if reverses > from && reverses < to {
+                    ends.insert(0, reverses);
+                }
+            }
+            for end in ends {
+                let (mid, half) = ((from + end) / 2.0, (end - from) / 2.0);
+                for (node, weight) in GAUSS_LEGENDRE_4 {
+                    let wheels = at(mid + half * node);
+                    let travel = travel_at(&wheels);
+                    let (sin, cos) = (heading + (travel.right - travel.left) / base).sin_cos();
+                    let v = velocity(&wheels) * half * weight;
+                    dx += v * cos;
+                    dy += v * sin;
+                }
+                let travel = travel_at(&at(end));
+                path += ((travel.left + travel.right) / 2.0
+                    - (from_travel.left + from_travel.right) / 2.0)
+                    .abs();
+                (from, from_travel) = (end, travel);
+            }
+        }
+        let next = at(dt);
+        let travel = travel_at(&next);
+        let moved = dx.abs() + dy.abs();
+        self.wheels = next;
+        self.pose = Pose::new(
+            self.pose.x_mm + dx,
+            self.pose.y_mm + dy,
+            heading + (travel.right - travel.left) / base,
+        );
+        self.path_mm += path;
+        // Beyond reach of every obstacle throughout (`exact_stretch`): no stall, no switch.
+        self.clearance_mm = clearance_mm - moved - CLEARANCE_BOUND_SLACK_MM;
+        self.clearance_exact = false;
+        self.blocked = false;
+        self.bumpers = BumperState::default();
     }
 
     /// Advances to the absolute sim time `t`; a time already passed is a no-op.
@@ -578,6 +787,7 @@ impl SimWorld {
     pub fn set_loads(&mut self, loads: Vec<LoadSettings>) {
         self.loads = loads;
         self.blocked = false;
+        self.refresh_exact_steps();
     }
 
     /// A conservative bound on how long the bumper state cannot change, whatever commands are

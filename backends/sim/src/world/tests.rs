@@ -472,9 +472,10 @@ fn stribeck_friction_costs_speed_only_at_low_speed() {
 
 #[test]
 fn floor_bumps_and_traction_slip_shorten_the_true_path_not_the_counts() {
-    // Rolled distance (motor side, nominal radius: the encoders' view) and true path.
+    // Rolled distance (motor side, nominal radius: the encoders' view) and true path, all in
+    // the fixed sub-steps a world with an error source takes: what differs is the sources alone.
     let drive = |s: &SimSettings| {
-        let mut w = world(s);
+        let mut w = world(s).with_fixed_steps();
         w.set_command(forward(0.6));
         w.advance(ms(10_000));
         let rolled = w.wheel_travel_mm();
@@ -502,4 +503,129 @@ fn floor_bumps_and_traction_slip_shorten_the_true_path_not_the_counts() {
     // The rolling slip (0.1 % ± 30 %) over ~2.9 m, and 0.6 mm on the start's ramp on top.
     let unseen = slip_rolled - slip_path;
     assert!(unseen > 1.5 && unseen < 6.0, "{unseen}");
+}
+
+/// A drive with every kind of stretch an exact step must get right: starts from rest, cruise,
+/// unequal wheels (an arc whose curvature changes as the motors settle), a turn on the spot,
+/// reversing through zero, coasting to a stop, a start against a constant load.
+fn mixed_drive(w: &mut SimWorld, hold: impl Fn(&mut SimWorld, Duration)) {
+    let script = [
+        (0.6, 0.6, 1500),
+        (0.62, 0.55, 700),
+        (0.3, -0.3, 900),
+        (-0.4, -0.2, 450),
+        (0.5, 0.5, 333),
+        (0.0, 0.0, 1200),
+        (0.2, 0.45, 800),
+    ];
+    for (left, right, ms_) in script {
+        w.set_command(WheelPair::new(
+            DriveCommand::new(left),
+            DriveCommand::new(right),
+        ));
+        hold(w, ms(ms_));
+    }
+}
+
+fn constant_load() -> SimSettings {
+    let mut s = SimSettings::paper();
+    s.right_wheel_diameter_mm = Some(114.3);
+    s.loads = vec![LoadSettings::new(Wheel::Left, 0.03, LoadKind::Constant)];
+    s
+}
+
+/// In 50 ms stretches, as the control loop queries the world.
+fn in_samples(w: &mut SimWorld, d: Duration) {
+    let mut left = d;
+    while !left.is_zero() {
+        let h = left.min(ms(50));
+        w.advance(h);
+        left -= h;
+    }
+}
+
+#[test]
+fn an_exact_step_lands_where_a_hundredth_of_a_millisecond_of_sub_steps_does() {
+    let mut fine_settings = constant_load();
+    fine_settings.step_ms = 0.01;
+    let mut exact = world(&constant_load());
+    let mut fine = world(&fine_settings).with_fixed_steps();
+    assert!(exact.takes_exact_steps() && !fine.takes_exact_steps());
+    mixed_drive(&mut exact, in_samples);
+    mixed_drive(&mut fine, in_samples);
+    let (a, b) = (exact.true_pose(), fine.true_pose());
+    let e = a.error_of(&b);
+    // The fine sub-steps' own arc error is ~10⁻⁹ mm a step over 900 000 of them.
+    assert!(e.distance_mm < 1e-5, "{e:?}");
+    assert!(e.heading_rad.abs() < 1e-9, "{e:?}");
+    assert_eq!(exact.counts(), fine.counts());
+    assert!((exact.path_length_mm() - fine.path_length_mm()).abs() < 1e-5);
+    assert!(exact.sub_steps() * 100 < fine.sub_steps());
+}
+
+#[test]
+fn exact_steps_keep_the_counts_and_all_but_the_last_digits_of_two_millisecond_sub_steps() {
+    let mut exact = world(&constant_load());
+    let mut fixed = world(&constant_load()).with_fixed_steps();
+    mixed_drive(&mut exact, in_samples);
+    mixed_drive(&mut fixed, in_samples);
+    assert_eq!(exact.counts(), fixed.counts());
+    let e = exact.true_pose().error_of(&fixed.true_pose());
+    assert!(e.distance_mm < 1e-3 && e.heading_rad.abs() < 1e-9, "{e:?}");
+    assert!((exact.path_length_mm() - fixed.path_length_mm()).abs() < 1e-3);
+    assert_eq!(exact.wheel_speeds_mm_s(), exact.wheel_speeds_mm_s());
+}
+
+#[test]
+fn only_a_world_whose_physics_is_exact_over_any_stretch_takes_exact_steps() {
+    assert!(world(&SimSettings::paper()).takes_exact_steps());
+    assert!(world(&constant_load()).takes_exact_steps());
+    assert!(
+        !world(&golden_settings()).takes_exact_steps(),
+        "a ramp load"
+    );
+    assert!(!world(&realistic(1)).takes_exact_steps());
+    // Taking out the error sources keeps the motors' spread: two time constants, fixed steps.
+    assert!(
+        !world(&realistic(1))
+            .without_error_sources()
+            .takes_exact_steps()
+    );
+    let mut same_motors = realistic(1);
+    same_motors.motor_spread = None;
+    same_motors.loads.clear();
+    assert!(
+        world(&same_motors)
+            .without_error_sources()
+            .takes_exact_steps()
+    );
+    let mut w = world(&SimSettings::paper());
+    w.set_loads(golden_settings().loads);
+    assert!(!w.takes_exact_steps());
+}
+
+#[test]
+fn within_reach_of_an_obstacle_the_fine_steps_take_over_and_contact_is_where_it_was() {
+    let mut s = SimSettings::paper();
+    s.boxes = vec![wall_ahead(3000.0)];
+    let stop_at = |w: SimWorld| {
+        let mut w = w;
+        w.set_command(forward(0.5));
+        let mut closed_at = None;
+        for i in 0..400 {
+            in_samples(&mut w, ms(50));
+            if closed_at.is_none() && w.bumpers().any_closed() {
+                closed_at = Some(i);
+            }
+        }
+        (closed_at, w.true_pose(), w.is_blocked(), w.counts())
+    };
+    let (exact_closed, exact_pose, exact_blocked, exact_counts) = stop_at(world(&s));
+    let (fixed_closed, fixed_pose, fixed_blocked, fixed_counts) =
+        stop_at(world(&s).with_fixed_steps());
+    assert_eq!(exact_closed, fixed_closed);
+    assert!(exact_closed.is_some() && exact_blocked && fixed_blocked);
+    // Stalled on the rigid body within one 2 ms sub-step's travel of each other.
+    assert!((exact_pose.x_mm - fixed_pose.x_mm).abs() < steady_mm_s() * 0.002);
+    assert!((exact_counts.left - fixed_counts.left).abs() <= 1);
 }
