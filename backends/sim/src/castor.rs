@@ -234,12 +234,19 @@ impl Castors {
 /// skipped where it is `angle` itself (|angle| < 2π: every sub-step's heading), so the result is
 /// the same bit for bit (`wrapping_is_rem_euclid_bit_for_bit`).
 fn wrap(angle: f64) -> f64 {
-    let r = if angle.abs() < TAU {
-        angle
+    if angle.abs() < TAU {
+        let a = if angle < 0.0 { angle + TAU } else { angle };
+        if a > PI { a - TAU } else { a }
     } else {
-        angle % TAU
-    };
-    let a = if r < 0.0 { r + TAU } else { r };
+        wrap_far(angle)
+    }
+}
+
+/// [`wrap`] with the remainder taken. Kept out of line: inlined, the compiler computes the
+/// remainder on every call and selects (a `fmod` call each sub-step for each castor).
+#[inline(never)]
+fn wrap_far(angle: f64) -> f64 {
+    let a = angle.rem_euclid(TAU);
     if a > PI { a - TAU } else { a }
 }
 
