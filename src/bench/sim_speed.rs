@@ -109,6 +109,8 @@ pub struct Run {
     /// CPU seconds the process used: on a shared machine the wall time also counts the time the
     /// process waited for a CPU, this does not.
     pub cpu_s: f64,
+    /// Of `cpu_s`, the drive itself: from the robot started to its shutdown.
+    pub driving_cpu_s: f64,
     pub missions: u64,
     pub samples: u64,
     pub sub_steps: u64,
@@ -303,12 +305,16 @@ struct Driven {
     missions: u64,
     samples: u64,
     simulated_s: f64,
+    /// CPU seconds from the robot started to the end of its drive (its start and shutdown not
+    /// counted).
+    driving_cpu_s: f64,
     end: SimWorld,
 }
 
 /// Runs the mission script on `robot` for `simulated` of simulated time, then shuts it down.
 async fn drive(robot: Robot, sim: &SimHandle, simulated: Duration) -> Result<Driven, String> {
     let start = tokio::time::Instant::now();
+    let cpu0 = process_cpu_time();
     let mut events = robot.missions.subscribe();
     let mut done = 0_u64;
     'script: while start.elapsed() < simulated {
@@ -341,12 +347,17 @@ async fn drive(robot: Robot, sim: &SimHandle, simulated: Duration) -> Result<Dri
     }
     let samples = robot.sampler.latest().map_or(0, |s| s.seq);
     let simulated_s = start.elapsed().as_secs_f64();
+    let driving_cpu_s = match (cpu0, process_cpu_time()) {
+        (Some(a), Some(b)) => (b - a).as_secs_f64(),
+        _ => f64::NAN,
+    };
     let end = sim.world();
     robot.shutdown().await;
     Ok(Driven {
         missions: done,
         samples,
         simulated_s,
+        driving_cpu_s,
         end,
     })
 }
@@ -375,6 +386,7 @@ fn timed_run(config: &BedsideSettings, simulated: Duration) -> Result<Run, Strin
         simulated_s: driven.simulated_s,
         wall_s,
         cpu_s,
+        driving_cpu_s: driven.driving_cpu_s,
         missions: driven.missions,
         samples: driven.samples,
         sub_steps: driven.end.sub_steps(),
@@ -657,19 +669,22 @@ fn warnings(results: &[WorldResult]) -> Vec<String> {
 }
 
 /// The result of the regression guard.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Guard {
-    /// CPU seconds the simulator took per simulated minute, the lowest over the rounds.
+    /// Each round's simulator CPU time per simulated minute over the reference workload's CPU
+    /// time, the two measured one right after the other.
+    pub ratios: Vec<f64>,
+    /// The simulator's CPU seconds per simulated minute, median over the rounds (reported).
     pub simulator_cpu_s: f64,
-    /// CPU seconds the reference workload took, the lowest over the rounds.
+    /// The reference workload's CPU seconds, median over the rounds (reported).
     pub reference_cpu_s: f64,
     pub limit: f64,
 }
 
 impl Guard {
-    /// Simulator time over reference time: what the guard checks.
+    /// The median of the rounds' ratios: what the guard checks.
     pub fn ratio(&self) -> f64 {
-        self.simulator_cpu_s / self.reference_cpu_s
+        median(&self.ratios).unwrap_or(f64::NAN)
     }
 
     pub fn passed(&self) -> bool {
@@ -677,70 +692,122 @@ impl Guard {
     }
 }
 
-/// Simulated time per guard round.
-const GUARD_SIMULATED: Duration = Duration::from_secs(600);
-/// Rounds of simulator then reference; the lowest of each is kept.
-pub const GUARD_ROUNDS: usize = 5;
+/// Simulated time per guard round: long enough that the robot's start is a small part of it.
+const GUARD_SIMULATED: Duration = Duration::from_secs(300);
+/// Rounds of simulator then reference workload. Each round's ratio is taken from two
+/// measurements a few tens of milliseconds apart, so load that comes and goes on a shared
+/// machine (another build on the sibling hyperthread) slows both sides of it alike; the median
+/// over the rounds leaves out the rounds that load hit on one side only.
+pub const GUARD_ROUNDS: usize = 15;
 /// The ratio the guard allows, simulator CPU per simulated minute over one reference workload.
-/// Measured at 0.040–0.044 on the 2-core development machine (docs/book/src/sim-speed.md, how
-/// it was measured and why the margin holds), allowed 1.5 × that: a slowdown by half is caught,
-/// the spread between runs and machines is not.
+/// Measured on the 2-core development machine (docs/book/src/sim-speed.md, with how and why the
+/// margin holds); the limit is 1.5 × the highest median measured there.
 pub const GUARD_LIMIT: f64 = 0.066;
 
 /// Runs the error-free world and the reference workload alternately in this process and
 /// compares their CPU times.
 pub fn guard(progress: &dyn Fn(&str)) -> Result<Guard, String> {
     let world = error_free().map_err(|e| e.to_string())?;
-    let mut simulator = Vec::new();
-    let mut reference = Vec::new();
+    let cpu = || process_cpu_time().ok_or("no process CPU clock");
+    let (mut ratios, mut simulator, mut reference) = (Vec::new(), Vec::new(), Vec::new());
     for round in 1..=GUARD_ROUNDS {
-        progress(&format!("round {round}: simulator"));
+        progress(&format!("round {round}"));
         let run = timed_run(&world.config, GUARD_SIMULATED)?;
-        simulator.push(run.cpu_s / (run.simulated_s / 60.0));
-        progress(&format!("round {round}: reference workload"));
-        let before = process_cpu_time().ok_or("no process CPU clock")?;
+        let before = cpu()?;
         std::hint::black_box(reference_workload());
-        let after = process_cpu_time().ok_or("no process CPU clock")?;
-        reference.push((after - before).as_secs_f64());
+        let reference_s = (cpu()? - before).as_secs_f64();
+        // The drive alone: a robot's start (allocations, the store's first statements) is
+        // mostly page faults, whose cost the machine's memory pressure decides more than code.
+        let simulator_s = run.driving_cpu_s / (run.simulated_s / 60.0);
+        ratios.push(simulator_s / reference_s);
+        simulator.push(simulator_s);
+        reference.push(reference_s);
     }
-    let lowest = |v: &[f64]| v.iter().copied().fold(f64::INFINITY, f64::min);
     Ok(Guard {
-        simulator_cpu_s: lowest(&simulator),
-        reference_cpu_s: lowest(&reference),
+        ratios,
+        simulator_cpu_s: median(&simulator).unwrap_or(f64::NAN),
+        reference_cpu_s: median(&reference).unwrap_or(f64::NAN),
         limit: GUARD_LIMIT,
     })
 }
 
-/// A fixed amount of work of the simulator's kind — floating-point physics with `exp`, `sin`,
-/// `cos` and `sqrt`, branches, an uncontended lock and small copies — that nothing in bedside
-/// calls, so no change to bedside makes it faster or slower: the yardstick the guard measures the
-/// simulator against. **Frozen**: changing it changes what [`GUARD_LIMIT`] means.
+/// A fixed amount of work of the simulator's kind, built from tokio and std alone, so that no
+/// change to bedside makes it faster or slower: the yardstick [`guard`] measures the simulator
+/// against. A miniature of a simulated robot: a loop on a paused clock's 50 ms timer steps a
+/// two-wheel world (25 exact motor steps and arcs a sample, under a lock) and publishes the
+/// counts on a `watch` to a second task that integrates them — the timer wheel, the wake-ups,
+/// the channel and the floating-point physics that the real one is made of, so that a machine,
+/// or the load on it, that slows one slows the other alike. **Frozen**: changing it changes what
+/// [`GUARD_LIMIT`] means (measure it again and say so).
 pub fn reference_workload() -> f64 {
-    let lock = std::sync::Mutex::new([0.0_f64; 8]);
-    let (mut angle, mut speed, mut x, mut y, mut heading) = (0.0_f64, 0.0_f64, 0.0, 0.0, 0.0);
-    let decay = (-0.002_f64 / 0.08).exp();
-    for i in 0..4_000_000_u32 {
-        let target = if i % 5000 < 2500 { 4.0 } else { -1.5 };
-        let coast = speed - target;
-        angle += target * 0.002 + coast * 0.08 * (1.0 - decay);
-        speed = target + coast * decay;
-        let turn = (f64::from(i % 7) - 3.0) * 1e-4;
-        let (sin, cos) = (heading + turn / 2.0).sin_cos();
-        x += cos * speed;
-        y += sin * speed;
-        heading = (heading + turn) % std::f64::consts::TAU;
-        if i % 16 == 0 {
-            let mut state = lock
+    const SAMPLES: u32 = 6000;
+    const SUB_STEPS: u32 = 25;
+    const PERIOD: Duration = Duration::from_millis(50);
+    let Ok(runtime) = paused_runtime() else {
+        return f64::NAN;
+    };
+    runtime.block_on(async {
+        let (tx, mut rx) = tokio::sync::watch::channel((0.0_f64, 0.0_f64));
+        let integrator = tokio::spawn(async move {
+            let (mut x, mut y, mut heading, mut last) = (0.0_f64, 0.0_f64, 0.0_f64, (0.0, 0.0));
+            while rx.changed().await.is_ok() {
+                let (left, right) = *rx.borrow_and_update();
+                let (dl, dr) = (left - last.0, right - last.1);
+                last = (left, right);
+                let half = (dr - dl) / 600.0 / 2.0;
+                let (sin, cos) = (heading + half).sin_cos();
+                x += cos * (dl + dr) / 2.0;
+                y += sin * (dl + dr) / 2.0;
+                heading += 2.0 * half;
+            }
+            x + y + heading
+        });
+        let world = std::sync::Mutex::new([(0.0_f64, 0.0_f64); 2]);
+        let decay = |tau: f64| (-0.002 / tau).exp_m1();
+        let (keep_left, keep_right) = (decay(0.08), decay(0.081));
+        let mut deadline = tokio::time::Instant::now();
+        let mut timer = std::pin::pin!(tokio::time::sleep_until(deadline));
+        let mut pose = (0.0_f64, 0.0_f64, 0.0_f64);
+        for sample in 0..SAMPLES {
+            deadline += PERIOD;
+            timer.as_mut().reset(deadline);
+            timer.as_mut().await;
+            let command = if sample % 200 < 120 { 4.0 } else { -1.0 };
+            let mut wheels = world
                 .lock()
                 .unwrap_or_else(std::sync::PoisonError::into_inner);
-            state.rotate_left(1);
-            state[0] = (x * x + y * y).sqrt() + angle.abs().ln_1p();
+            for _ in 0..SUB_STEPS {
+                let mut travel = [0.0; 2];
+                for (i, keep) in [keep_left, keep_right].into_iter().enumerate() {
+                    let (angle, speed) = &mut wheels[i];
+                    let target = command * (1.0 - 0.02 * f64::from(i as u8));
+                    let step = target * 0.002 - (*speed - target) * 0.08 * keep;
+                    *angle += step;
+                    *speed = target + (*speed - target) * (1.0 + keep);
+                    travel[i] = step * 57.0;
+                }
+                let half = (travel[1] - travel[0]) / 600.0 / 2.0;
+                let chord = if half.abs() < 1e-9 {
+                    (travel[0] + travel[1]) / 2.0
+                } else {
+                    (travel[0] + travel[1]) / 2.0 * half.sin() / half
+                };
+                let (sin, cos) = (pose.2 + half).sin_cos();
+                pose = (
+                    pose.0 + cos * chord,
+                    pose.1 + sin * chord,
+                    pose.2 + 2.0 * half,
+                );
+            }
+            let counts = (wheels[0].0.floor(), wheels[1].0.floor());
+            drop(wheels);
+            if tx.send(counts).is_err() {
+                break;
+            }
         }
-    }
-    let state = lock
-        .into_inner()
-        .unwrap_or_else(std::sync::PoisonError::into_inner);
-    state.iter().sum::<f64>() + x + y
+        drop(tx);
+        integrator.await.unwrap_or(f64::NAN) + pose.0 + pose.1
+    })
 }
 
 #[cfg(test)]
@@ -752,6 +819,7 @@ mod tests {
             simulated_s,
             wall_s,
             cpu_s,
+            driving_cpu_s: cpu_s,
             missions: 1,
             samples: 1,
             sub_steps: 1,
@@ -785,15 +853,26 @@ mod tests {
     }
 
     #[test]
-    fn the_guard_fails_a_simulator_slower_than_its_limit_against_the_reference() {
-        let guard = |simulator_cpu_s| Guard {
-            simulator_cpu_s,
-            reference_cpu_s: 2.0,
+    fn the_guard_judges_the_median_of_its_rounds_against_its_limit() {
+        let guard = |ratios: &[f64]| Guard {
+            ratios: ratios.to_vec(),
+            simulator_cpu_s: 0.01,
+            reference_cpu_s: 0.2,
             limit: GUARD_LIMIT,
         };
-        assert!(guard(GUARD_LIMIT * 2.0).passed());
-        assert!(!guard(GUARD_LIMIT * 2.0 * 1.01).passed());
-        assert!((guard(0.05).ratio() - 0.025).abs() < 1e-15);
+        let at = |factor: f64| GUARD_LIMIT * factor;
+        // One round hit by load on the simulator's side does not fail it ...
+        assert!(guard(&[at(0.8), at(0.9), at(3.0)]).passed());
+        // ... a simulator slower in most rounds does.
+        assert!(!guard(&[at(0.9), at(1.1), at(1.2)]).passed());
+        assert_eq!(guard(&[at(0.5), at(1.0), at(0.7)]).ratio(), at(0.7));
+    }
+
+    #[test]
+    fn the_reference_workload_does_the_same_work_every_time() {
+        let first = reference_workload();
+        assert!(first.is_finite() && first != 0.0, "{first}");
+        assert_eq!(first.to_bits(), reference_workload().to_bits());
     }
 
     #[test]

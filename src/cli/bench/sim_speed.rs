@@ -77,7 +77,7 @@ pub fn main(args: SimSpeedArgs) -> ExitCode {
 fn guard() -> ExitCode {
     use bedside::bench::sim_speed;
     say!("machine: {}", bedside::bench::timing::machine());
-    let bar = indicatif::ProgressBar::new(2 * sim_speed::GUARD_ROUNDS as u64);
+    let bar = indicatif::ProgressBar::new(sim_speed::GUARD_ROUNDS as u64);
     let guard = sim_speed::guard(&|what| {
         bar.set_message(what.to_string());
         bar.inc(1);
@@ -85,15 +85,21 @@ fn guard() -> ExitCode {
     bar.finish_and_clear();
     match guard {
         Ok(g) => {
+            let (lowest, highest) = g
+                .ratios
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &r| {
+                    (lo.min(r), hi.max(r))
+                });
             say!(
-                "simulator: {:.4} CPU s per simulated minute (error-free world, {:.0}× real time per CPU second); reference workload: {:.4} CPU s (lowest of {} rounds each)",
+                "simulator: {:.4} CPU s per simulated minute (error-free world, {:.0}× real time per CPU second); reference workload: {:.4} CPU s (medians of {} rounds)",
                 g.simulator_cpu_s,
                 60.0 / g.simulator_cpu_s,
                 g.reference_cpu_s,
-                sim_speed::GUARD_ROUNDS,
+                g.ratios.len(),
             );
             say!(
-                "ratio {:.4}, limit {:.4}: {}",
+                "ratio {:.4} (rounds {lowest:.4}–{highest:.4}), limit {:.4}: {}",
                 g.ratio(),
                 g.limit,
                 if g.passed() {
