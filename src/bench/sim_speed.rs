@@ -700,9 +700,11 @@ const GUARD_SIMULATED: Duration = Duration::from_secs(300);
 /// over the rounds leaves out the rounds that load hit on one side only.
 pub const GUARD_ROUNDS: usize = 15;
 /// The ratio the guard allows, simulator CPU per simulated minute over one reference workload.
-/// Measured on the 2-core development machine (docs/book/src/sim-speed.md, with how and why the
-/// margin holds); the limit is 1.5 × the highest median measured there.
-pub const GUARD_LIMIT: f64 = 0.066;
+/// Measured with the release build on the 2-core development machine, shared with two other
+/// engineers' builds (load 1.0–4.2): 24 runs gave medians of 0.53–0.73, 0.61 typically. The limit
+/// is 1.5 × the typical ratio, 1.27 × the worst the load gave: a simulator half as fast again
+/// fails, the spread between runs does not (docs/book/src/sim-speed.md).
+pub const GUARD_LIMIT: f64 = 0.92;
 
 /// Runs the error-free world and the reference workload alternately in this process and
 /// compares their CPU times.
