@@ -327,6 +327,29 @@ impl SegmentController {
         self.terms
     }
 
+    /// Ends the segment early with a controlled stop (a pause): both wheels' targets move to
+    /// where the ramp, braking at the configured deceleration from the speed it has reached,
+    /// brings them to creep speed, plus the correction window — so the wheels decelerate along
+    /// the same line, still coupled, and settle at rest on equal counts. A segment already in its
+    /// overshoot correction is at creep speed within the window of its target and ends there.
+    /// Never moves a target further than it was.
+    pub fn stop_short(&mut self, counts: WheelPair<i64>) {
+        if self.phase != Phase::Ramp {
+            return;
+        }
+        let p = self.p;
+        let brake_mm = (self.reference_mm_s.powi(2) - p.creep_speed_mm_s.powi(2)).max(0.0)
+            / (2.0 * p.accel_mm_s2);
+        let brake_pulses =
+            (brake_mm / p.mm_per_pulse).ceil() as i64 + i64::from(p.correction_window_pulses);
+        let progress = counts.zip_with(self.direction, |n, d| n as f64 * d);
+        let reached = ((progress.left + progress.right) / 2.0).round() as i64;
+        self.tpc = self.tpc.zip_with(self.direction, |t, d| {
+            let magnitude = (reached + brake_pulses).clamp(0, t.abs());
+            magnitude * d as i64
+        });
+    }
+
     /// One sample: `counts` are the software counters N1, N2 (pulses since the segment began).
     pub fn step(&mut self, counts: WheelPair<i64>) -> Step {
         self.samples += 1;
@@ -629,6 +652,48 @@ pub(crate) mod tests {
         assert!(outcome.settled);
         let e = steady(&diffs);
         assert!(e.abs() <= 1.0, "PI must equalise the counts, got {e}");
+    }
+
+    /// A pause mid-cruise: the segment stops within the braking distance of the speed it had (at
+    /// the configured deceleration, not at once and not at the end of the leg), on equal counts.
+    #[test]
+    fn stopping_short_brakes_at_the_deceleration_and_ends_at_rest_on_equal_counts() {
+        let p = params(ControllerMode::CrossCoupledPi);
+        let mut plant = Plant::new(LOAD);
+        let mut ctl = SegmentController::new(p, WheelPair::splat(2000));
+        let mut stopped_at = None;
+        let mut fastest_after = 0.0_f64;
+        for sample in 0..20_000 {
+            let n = plant.counts();
+            if sample == 40 {
+                stopped_at = Some(n);
+                ctl.stop_short(n);
+            }
+            match ctl.step(n) {
+                Step::Drive(cmd) => {
+                    if stopped_at.is_some() {
+                        fastest_after = fastest_after.max(plant.speed.left.max(plant.speed.right));
+                    }
+                    plant.run(cmd, p.period_s);
+                }
+                Step::Finished(outcome) => {
+                    let from = stopped_at.expect("stopped short before the end");
+                    let travelled = outcome.counts.since(from).map(|n| n as f64 * 2.0);
+                    // From cruise (300 mm/s) at 300 mm/s²: 150 mm to creep, then the window.
+                    let braking = 300.0_f64.powi(2) / (2.0 * 300.0);
+                    assert!(outcome.settled, "{outcome:?}");
+                    assert!(
+                        travelled.left < braking + 40.0 && travelled.left > braking * 0.5,
+                        "{travelled:?} mm after the stop"
+                    );
+                    assert!(outcome.counts.left < 1000, "stopped long before the 2000");
+                    assert!((outcome.counts.left - outcome.counts.right).abs() <= 1);
+                    assert!(fastest_after <= 300.0 + 1.0, "{fastest_after}");
+                    return;
+                }
+            }
+        }
+        panic!("never finished");
     }
 
     #[test]

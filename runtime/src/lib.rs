@@ -13,6 +13,7 @@
 
 pub mod actors;
 pub mod arrival;
+pub mod authority;
 pub mod controller;
 pub mod geometry;
 pub mod hal;
