@@ -274,7 +274,7 @@ async fn drive_square(
     let start = robot.odometer.pose();
     let navigator = Navigator {
         geometry: config.platform.geometry(),
-        motion: robot.motion.clone(),
+        plans: robot.plans.clone(),
         odometer: robot.odometer.clone(),
         tolerance: config.navigation.tolerance(&config.platform),
         longest_leg_mm: config.room.diagonal_mm(),

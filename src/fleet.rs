@@ -12,7 +12,7 @@ pub fn parts(config: &BedsideSettings, robot: &Robot) -> FleetParts {
         missions: robot.missions.clone(),
         odometer: robot.odometer.clone(),
         motion: robot.motion.clone(),
-        modes: robot.modes.clone(),
+        authority: robot.authority.clone(),
         watchdog: robot.watchdog.clone(),
         places: config.places.clone(),
         routes: config.routes.clone(),

@@ -305,7 +305,8 @@ fn log(events: &EventSender, level: Level, name: &'static str, message: String) 
 pub fn spawn_sources(robot: &Robot, sim: Option<SimHandle>, events: EventSender) -> JoinHandle<()> {
     let mut estimate = robot.odometer.subscribe();
     let mut safety = robot.watchdog.subscribe();
-    let mut mode = robot.modes.subscribe();
+    let mut mode = robot.authority.subscribe();
+    let mut control = robot.authority.mode();
     let mut missions = robot.missions.subscribe();
     let mut motion = robot.motion.subscribe_events();
     let mut fixes = robot.relocaliser.subscribe();
@@ -352,6 +353,7 @@ pub fn spawn_sources(robot: &Robot, sim: Option<SimHandle>, events: EventSender)
         // The states as they are at the start, then every change.
         estimate.mark_changed();
         mode.mark_changed();
+        let mut first_mode = true;
         safety.mark_changed();
         loop {
             tokio::select! {
@@ -386,7 +388,14 @@ pub fn spawn_sources(robot: &Robot, sim: Option<SimHandle>, events: EventSender)
                 }
                 changed = mode.changed() => {
                     if changed.is_err() { break; }
-                    let now = mode.borrow_and_update().clone();
+                    let now = mode.borrow_and_update().control.clone();
+                    // The mode channel holds who drives; the rest of the authority's view
+                    // changes with every epoch and is in the log.
+                    if now == control && !first_mode {
+                        continue;
+                    }
+                    first_mode = false;
+                    control = now.clone();
                     let value = serde_json::to_value(&now).unwrap_or(Value::Null);
                     events.send(Topic::Mode, &value);
                     log(&events, Level::Info, "modes", format!("mode: {value}"));

@@ -38,8 +38,15 @@ fn error_cell(commanded: Option<Pose>, actual: Option<Pose>) -> String {
     }
 }
 
-fn state_cell(state: &MissionState) -> String {
-    match state {
+fn state_cell(record: &bedside_mission::MissionRecord) -> String {
+    if let (MissionState::Queued, Some(held)) = (&record.state, &record.held) {
+        return format!(
+            "held at step {} by a stop ({}): it goes on after a resume",
+            held.step + 1,
+            Escaped(&held.reason)
+        );
+    }
+    match &record.state {
         MissionState::Done => "done".into(),
         MissionState::Failed { reason } => format!("FAILED: {}", Escaped(reason)),
         MissionState::Cancelled => "cancelled".into(),
@@ -97,7 +104,7 @@ pub fn render(reports: &[MissionReport]) -> String {
             out.push_str(&format!("     └─ {miss}\n"));
         }
         if !matches!(m.state, MissionState::Done) {
-            out.push_str(&format!("     └─ {}\n", state_cell(&m.state)));
+            out.push_str(&format!("     └─ {}\n", state_cell(m)));
         }
     }
     out

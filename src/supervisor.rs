@@ -16,17 +16,22 @@
 
 use crate::backends::{Devices, start_pose};
 use crate::settings::BedsideSettings;
-use bedside_mission::safety::restored_fault;
+use bedside_mission::safety::legacy_stops;
+use bedside_mission::stop_file::{self, StopFile};
+use bedside_mission::store::Hold;
 use bedside_mission::{
     MissionError, MissionHandle, MissionStore, QueueConfig, QueueParts, StoreError, Stored,
     spawn_mission_queue,
 };
+use bedside_runtime::actors::authority::{
+    AuthorityHandle, AuthorityParts, AuthoritySeed, PlanGate, StopStore, spawn_authority,
+};
 use bedside_runtime::actors::condition_channel;
+use bedside_runtime::authority::{Claim, DurableStops, MotionAuthority, Restart};
 use bedside_runtime::actors::control_thread::{
     ControlThread, RealtimeConfig, SpawnError, spawn_control_thread,
 };
-use bedside_runtime::actors::mode_switch::{ModeHandle, ModeParts, spawn_modes};
-use bedside_runtime::actors::motion::{self, MotionChecks, MotionHandle};
+use bedside_runtime::actors::motion::{self, MotionChecks, MotionHandle, MotionRule};
 use bedside_runtime::actors::navigator::Navigator;
 use bedside_runtime::actors::odometer::{OdometerHandle, spawn_odometer};
 use bedside_runtime::actors::relocaliser::{
@@ -51,15 +56,19 @@ const STOP_CONFIRM_TIMEOUT: Duration = Duration::from_secs(1);
 const JOIN_TIMEOUT: Duration = Duration::from_secs(2);
 
 /// A running robot: the handles of its actors. Re-localisation sends its fixes through
-/// [`OdometerHandle::fix`]; the joystick drives through the motion actor, so the watchdog
-/// applies to manual driving too.
+/// [`OdometerHandle::fix`]; every source of motion asks the motion authority
+/// ([`Robot::authority`]), and drives through the motion actor, so the watchdog applies to it.
 pub struct Robot {
     pub sampler: SamplerHandle,
     pub odometer: OdometerHandle,
     pub watchdog: WatchdogHandle,
     pub motion: MotionHandle,
     pub relocaliser: RelocaliserHandle,
-    pub modes: ModeHandle,
+    /// Who may move the robot: every stop, pause, resume, reset and manual lease goes here.
+    pub authority: AuthorityHandle,
+    /// Plans as the missions drive them, under the authority's permit (benches and calibration
+    /// drive through this too).
+    pub plans: PlanGate,
     pub missions: MissionHandle,
     /// One watcher per actor, holding the actor's `JoinHandle`: ends when the actor ends.
     tasks: JoinSet<&'static str>,
@@ -81,6 +90,9 @@ pub enum StartError {
     /// The mission database could not be opened.
     #[error("the mission queue did not start: {0}")]
     MissionStore(#[source] StoreError),
+    /// The stops file beside the database could not be opened or made.
+    #[error("the stops file could not be opened: {0}")]
+    StopFile(#[source] std::io::Error),
     /// The queue refused to start on what the database held.
     #[error("the mission queue did not start: {0}")]
     Missions(#[source] MissionError),
@@ -113,7 +125,7 @@ impl Robot {
     ) -> Result<Robot, StartError> {
         // The store is opened first: a database that cannot be read stops the start before any
         // device is driven.
-        let store = match &config.missions.database {
+        let mut store = match &config.missions.database {
             Some(path) => MissionStore::open(path, config.missions.init_database),
             None => {
                 tracing::info!("no missions.database: missions are kept in memory only");
@@ -121,11 +133,12 @@ impl Robot {
             }
         }
         .map_err(StartError::MissionStore)?;
-        // Read before any actor starts: a fault latched before the restart is latched in the
-        // watchdog from its first moment.
+        // Read before any actor starts: a stop held before the restart holds from the motion
+        // authority's first moment.
         let stored = store.load().map_err(StartError::MissionStore)?;
-        let robot = Self::spawn(config, devices, store, stored, record).await?;
-        let bound = config.sampler.period() * config.watchdog.stale_after_periods;
+        let (stops, stop_store) = open_stops(config, &mut store, &stored)?;
+        let robot = Self::spawn(config, devices, store, stored, stops, stop_store, record).await?;
+        let bound = stale_bounds(config).silent_after;
         let mut estimate = robot.odometer.subscribe();
         let first = tokio::time::timeout(bound, estimate.wait_for(|e| e.sample_seq > 0)).await;
         match first {
@@ -141,11 +154,14 @@ impl Robot {
         }
     }
 
+    #[allow(clippy::too_many_arguments)]
     async fn spawn(
         config: &BedsideSettings,
         devices: Devices,
         store: MissionStore,
         stored: Stored,
+        stops: DurableStops,
+        stop_store: Option<Box<dyn StopStore>>,
         record: Option<RecordTap>,
     ) -> Result<Robot, StartError> {
         let period = config.sampler.period();
@@ -158,9 +174,15 @@ impl Robot {
         // sample channel is made first and handed to both.
         let (sample_tx, sample_rx) = sample_channel();
         let watchdog_config = WatchdogConfig {
-            stale_after: period * config.watchdog.stale_after_periods,
-            restored: restored_fault(&stored.held),
+            stale: stale_bounds(config),
         };
+        // The authority's machine first: the motion stage watches its permit from the first
+        // sample. A restart (the store held this robot's history) waits for a person.
+        let restart = Restart {
+            history: !stored.records.is_empty() || stored.has_moved || !stops.is_empty(),
+            moved: stored.has_moved,
+        };
+        let (seed, permit) = AuthoritySeed::new(MotionAuthority::restored(stops, &restart));
         // The conditions the sampler and the motion actor observe, which the watchdog consults
         // before a reset: made first, like the samples, so the watchdog can hold them.
         let (counters_condition, counters_seen) = condition_channel();
@@ -198,10 +220,15 @@ impl Robot {
             .params(&config.platform, tolerance.position_mm, period);
         // The motion stage is owned by the control loop, which calls it with each sample: sample
         // → step → command is one call chain, on one thread in the dedicated-thread loop.
+        let rule = MotionRule {
+            safety: watchdog.subscribe(),
+            permit: permit.clone(),
+            recovery: config.watchdog.recovery(),
+        };
         let (motion, motion_stage) = motion::motion(
             params,
             devices.motors,
-            watchdog.subscribe(),
+            rule,
             watchdog.reporter(),
             motion_checks,
         );
@@ -239,9 +266,10 @@ impl Robot {
             sampler.subscribe(),
         );
         track(&mut actors, "odometer", task);
+        let plans = PlanGate::new(motion.clone(), permit, Claim::MissionPlan);
         let navigator = Navigator {
             geometry: config.platform.geometry(),
-            motion: motion.clone(),
+            plans: plans.clone(),
             odometer: odometer.clone(),
             tolerance,
             longest_leg_mm: config.room.diagonal_mm(),
@@ -257,22 +285,26 @@ impl Robot {
                 JoystickMapper::new(config.joystick.clone(), config.platform.wheel_base_mm);
             (device, mapper)
         });
-        let (modes, task) = spawn_modes(ModeParts {
-            motion: motion.clone(),
-            watchdog: watchdog.clone(),
-            relocaliser: relocaliser.clone(),
-            joystick,
-        });
-        track(&mut actors, "modes", task);
+        let (authority, task) = spawn_authority(
+            seed,
+            AuthorityParts {
+                motion: motion.clone(),
+                watchdog: watchdog.clone(),
+                relocaliser: relocaliser.clone(),
+                joystick,
+                store: stop_store,
+                bumper_bearings_rad: config.watchdog.bumper_bearings_rad(),
+            },
+        );
+        track(&mut actors, "motion authority", task);
         let links = QueueParts {
-            mode: modes.subscribe(),
+            authority: std::sync::Arc::new(authority.clone()),
             // Without range finders that can fix the pose a home mission only drives home.
             relocaliser: relocaliser
                 .unavailable()
                 .is_none()
                 .then(|| relocaliser.clone()),
             fixes: relocaliser.subscribe(),
-            safety: watchdog.subscribe(),
         };
         let queue = QueueConfig {
             places: config.places.clone(),
@@ -308,7 +340,8 @@ impl Robot {
             watchdog,
             motion,
             relocaliser,
-            modes,
+            authority,
+            plans,
             missions,
             tasks: actors.watchers,
             actors: actors.started,
@@ -415,6 +448,59 @@ async fn join_control_thread(thread: ControlThread) {
     {
         tracing::error!("could not wait for the control thread to end");
     }
+}
+
+/// When missing samples stop the robot: the blind-travel bound at the robot's fastest
+/// configured speed (the missions' or the joystick's).
+fn stale_bounds(config: &BedsideSettings) -> bedside_runtime::actors::watchdog::StaleBounds {
+    let fastest = config
+        .controller
+        .max_speed_mm_s
+        .max(config.joystick.max_speed_mm_s);
+    config
+        .watchdog
+        .stale_bounds(config.sampler.period(), fastest)
+}
+
+/// The stops held before this start, and where to keep them: the stops file beside the
+/// database (made at its full size now, so that it can be written on a full disk), or nowhere
+/// for a queue kept in memory. A database from before the stops file kept them in its `safety`
+/// table: they move to the file, and the rows are cleared.
+fn open_stops(
+    config: &BedsideSettings,
+    store: &mut MissionStore,
+    stored: &Stored,
+) -> Result<(DurableStops, Option<Box<dyn StopStore>>), StartError> {
+    let legacy = legacy_stops(&stored.held);
+    let Some(database) = &config.missions.database else {
+        return Ok((legacy, None));
+    };
+    let path = stop_file::beside(database);
+    let (mut file, held) = StopFile::open(&path).map_err(StartError::StopFile)?;
+    let stops = match held {
+        Some(held) if stored.held.is_empty() => held,
+        _ => {
+            // First meeting: what the database's rows held is what holds.
+            file.save(&legacy).map_err(StartError::StopFile)?;
+            legacy
+        }
+    };
+    if !stored.held.is_empty() {
+        if let Err(e) = clear_legacy(store) {
+            tracing::warn!(error = %e, "the database's old safety rows could not be cleared");
+        }
+    }
+    Ok((stops, Some(Box::new(file))))
+}
+
+/// Clears the `safety` rows an older database kept (now in the stops file).
+fn clear_legacy(store: &mut MissionStore) -> Result<(), StoreError> {
+    store.release(&[
+        Hold::EmergencyStop,
+        Hold::Fault,
+        Hold::OperatorPause,
+        Hold::FailurePause,
+    ])
 }
 
 /// How home re-localisation is done, from `[home]` and `[ranging]`.

@@ -214,7 +214,7 @@ async fn a_mission_drives_on_the_added_backend() {
 /// that reason without changing mode, and its home mission drives home without a fix.
 #[tokio::test(start_paused = true)]
 async fn simulated_range_finders_on_real_motors_give_no_home_fix() {
-    use bedside_runtime::actors::mode_switch::ModeRequestError;
+    use bedside_runtime::actors::authority::AuthorityError;
     use bedside_runtime::mode::Mode;
     // The defaults, with their range finders (`configured`'s empty room has none).
     let mut config = config();
@@ -233,19 +233,19 @@ async fn simulated_range_finders_on_real_motors_give_no_home_fix() {
     let robot = Robot::start(&config, opened.devices).await.expect("starts");
     let mut fixes = robot.relocaliser.subscribe();
 
-    let refused = robot.modes.at_home().await.unwrap_err();
-    assert_eq!(refused, ModeRequestError::FixUnavailable(reason.clone()));
+    let refused = robot.authority.at_home("a test").await.unwrap_err();
+    assert_eq!(refused, AuthorityError::FixUnavailable(reason.clone()));
     assert!(
         refused
             .to_string()
             .starts_with("the home fix is unavailable: ")
     );
-    assert_eq!(robot.modes.mode(), Mode::Autonomous);
+    assert_eq!(robot.authority.mode(), Mode::Autonomous);
 
     let (record, _) = run_mission(&robot, bedside_mission::Mission::Home).await;
     assert_eq!(record.state, MissionState::Done);
     assert!(fixes.try_recv().is_err(), "no fix was attempted");
-    assert_eq!(robot.modes.mode(), Mode::Autonomous);
+    assert_eq!(robot.authority.mode(), Mode::Autonomous);
     assert!(robot.shutdown().await.motors_stopped);
 }
 

@@ -277,6 +277,7 @@ fn bad_input_gets_the_right_error_and_changes_nothing() {
     assert_eq!(after, before);
     let status = robot.get("/status").1;
     assert!(status["fault"].is_null(), "{status:#}");
+    assert!(status["stops"]["estop"].is_null(), "{status:#}");
     assert_eq!(status["queue"]["queue"], "running");
     assert_eq!(robot.stop(), Some(130));
 }

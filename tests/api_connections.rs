@@ -272,7 +272,7 @@ fn a_flood_of_connections_does_not_stall_the_default_control_loop() {
         status["timing"]["missed_ticks"]
     );
     assert!(
-        status["fault"].is_null(),
+        status["fault"].is_null() && status["stops"]["protective"].is_null(),
         "a fault latched under the flood: {status:#}"
     );
     assert_eq!(done[0]["state"]["state"], "done", "{done:#}");

@@ -180,6 +180,7 @@ fn a_page_on_another_site_cannot_queue_stop_or_reset() {
     assert_eq!(missions, json!([]));
     let (_, status) = robot.get("/status");
     assert!(status["fault"].is_null(), "{status:#}");
+    assert!(status["stops"]["estop"].is_null(), "no e-stop latched: {status:#}");
 
     // What the API's own web app sends (same origin), JSON on every POST, works.
     let own_origin = robot.base.clone();
@@ -347,7 +348,7 @@ fn every_client_command_still_works_through_the_gate() {
     run(&["status"]);
     run(&["estop", "--reason", "testing the CLI"]);
     let status = robot.get("/status").1;
-    assert!(status["fault"].is_object(), "{status:#}");
+    assert!(status["stops"]["estop"].is_object(), "{status:#}");
     run(&["reset"]);
     run(&["pose", "confirm"]);
     // These two may be refused for the robot's state (409), never by the gate.
@@ -359,6 +360,6 @@ fn every_client_command_still_works_through_the_gate() {
         );
     }
     let status = robot.get("/status").1;
-    assert!(status["fault"].is_null(), "{status:#}");
+    assert!(status["stops"]["estop"].is_null(), "{status:#}");
     assert_eq!(robot.stop(), Some(130));
 }

@@ -214,7 +214,7 @@ fn a_run_that_ends_on_a_fault_exits_3_and_lists_every_mission() {
     let table = &all[all.find("commanded x y θ").expect("the table")..];
     assert!(table.contains("#1   fetch water"), "{table}");
     assert!(
-        table.contains("FAILED: drive to shelf: stopped by a fault: bumper closed"),
+        table.contains("held at step 1 by a stop (protective stop: bumper closed"),
         "{table}"
     );
     assert!(table.contains("#2   home"), "{table}");
@@ -223,7 +223,7 @@ fn a_run_that_ends_on_a_fault_exits_3_and_lists_every_mission() {
         "{table}"
     );
     assert!(
-        table.contains("stopped on a fault: bumper closed"),
+        table.contains("stopped: protective stop (bumper closed"),
         "{table}"
     );
     assert!(

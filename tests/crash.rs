@@ -1,6 +1,7 @@
 //! A crash: `bedside run --serve` is killed with SIGKILL while a mission drives and others wait.
 //! A new process on the same database has every accepted mission in order, the active one
-//! interrupted, and does not move until the pose is confirmed.
+//! interrupted, every stop held before, and does not move until the pose is confirmed and a
+//! person resumes.
 
 mod common;
 
@@ -87,7 +88,7 @@ fn after_sigkill_the_queue_comes_back_in_order_and_waits_for_the_pose() {
         "{list:#}"
     );
 
-    // Paused with the reason, and nothing moves for as long as we watch.
+    // Held with the reason, and nothing moves for as long as we watch.
     let status = second.get("/status").1;
     assert!(
         status["queue"]["reason"]
@@ -96,7 +97,7 @@ fn after_sigkill_the_queue_comes_back_in_order_and_waits_for_the_pose() {
             .contains("position unknown"),
         "{status:#}"
     );
-    assert_eq!(status["mode"], "paused", "{status:#}");
+    assert_eq!(status["mode"], "lost", "{status:#}");
     let watched = Instant::now();
     while watched.elapsed() < Duration::from_secs(2) {
         let s = second.get("/status").1;
@@ -105,7 +106,8 @@ fn after_sigkill_the_queue_comes_back_in_order_and_waits_for_the_pose() {
         assert_eq!(s["pose"], status["pose"], "odometry moved: {s:#}");
         std::thread::sleep(Duration::from_millis(100));
     }
-    // Resuming is not enough; confirming the pose is.
+    // Resuming is refused while the position is unknown; confirming it starts nothing (issue
+    // 25 item 4); a person's resume then does.
     let (code, answer) = second.post("/queue/resume", None);
     assert_eq!(code, 409, "{answer}");
     assert!(
@@ -119,10 +121,24 @@ fn after_sigkill_the_queue_comes_back_in_order_and_waits_for_the_pose() {
         Some(json!({ "x_mm": 700.0, "y_mm": 700.0, "heading_deg": 180.0 })),
     );
     assert_eq!(code, 200, "{answer}");
+    stays_still(&second, Duration::from_secs(1));
+    let (code, answer) = second.post("/queue/resume", None);
+    assert_eq!(code, 200, "{answer}");
     second.wait_for("/status", LONG, |s| {
         s["active"]["id"] == 2 && s["motion"]["state"] == "running"
     });
     assert_eq!(second.stop(), Some(130));
+}
+
+/// Watches the robot for `how_long`: no mission active, nothing driving.
+fn stays_still(runtime: &Runtime, how_long: Duration) {
+    let watched = Instant::now();
+    while watched.elapsed() < how_long {
+        let s = runtime.get("/status").1;
+        assert!(s["active"].is_null(), "something started: {s:#}");
+        assert_eq!(s["motion"]["state"], "idle", "{s:#}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
 }
 
 /// `POST path` with a JSON body and extra headers; any status is an answer.
@@ -190,8 +206,7 @@ fn an_e_stop_survives_sigkill_and_a_pose_confirmation() {
 
     let second = Runtime::start("", &db);
     let status = second.get("/status").1;
-    assert_eq!(status["fault"]["fault"], "emergency-stop", "{status:#}");
-    assert_eq!(status["fault"]["reason"], "nurse call", "{status:#}");
+    assert_eq!(status["stops"]["estop"]["reason"], "nurse call", "{status:#}");
     assert_eq!(status["mode"], "faulted", "{status:#}");
     assert!(
         conditions(&status).contains(&"e-stopped".to_string()),
@@ -210,11 +225,16 @@ fn an_e_stop_survives_sigkill_and_a_pose_confirmation() {
     let watched = Instant::now();
     while watched.elapsed() < Duration::from_secs(2) {
         let s = second.get("/status").1;
-        assert_eq!(s["fault"]["fault"], "emergency-stop", "{s:#}");
+        assert_eq!(s["stops"]["estop"]["reason"], "nurse call", "{s:#}");
         assert_eq!(s["motion"]["state"], "idle", "{s:#}");
         std::thread::sleep(Duration::from_millis(100));
     }
+    let (code, answer) = second.post("/queue/resume", None);
+    assert_eq!(code, 409, "an e-stop needs its reset first: {answer}");
     let (code, answer) = second.post("/faults/reset", None);
+    assert_eq!(code, 200, "{answer}");
+    stays_still(&second, Duration::from_secs(1));
+    let (code, answer) = second.post("/queue/resume", None);
     assert_eq!(code, 200, "{answer}");
     second.wait_for("/status", LONG, |s| s["active"]["id"] == record["id"]);
     second.kill_hard();
@@ -222,7 +242,7 @@ fn an_e_stop_survives_sigkill_and_a_pose_confirmation() {
     let third = Runtime::start("", &db);
     let status = third.get("/status").1;
     assert!(
-        status["fault"].is_null(),
+        status["stops"]["estop"].is_null(),
         "the reset was stored: {status:#}"
     );
 }
@@ -250,8 +270,10 @@ fn an_operator_pause_survives_sigkill_and_a_pose_confirmation() {
     let second = Runtime::start("", &db);
     let status = second.get("/status").1;
     let reason = status["queue"]["reason"].as_str().unwrap();
+    assert!(reason.contains("patient asleep"), "{status:#}");
+    let listed = conditions(&status);
     assert!(
-        reason.contains("patient asleep") && reason.contains("position unknown"),
+        listed.contains(&"paused".to_string()) && listed.contains(&"lost".to_string()),
         "{status:#}"
     );
     assert_eq!(status["position"]["state"], "unknown", "{status:#}");
@@ -283,10 +305,12 @@ fn an_operator_pause_survives_sigkill_and_a_pose_confirmation() {
     assert_eq!(second.stop(), Some(130));
 }
 
-/// Issue 14 item 2: a fault (a bumper against a box the map does not know) is latched again
-/// after `kill -9`, with its text, and the failure's pause holds until resumed.
+/// Issue 14 item 2, issue 25 items 5 and 8: a protective stop (a bumper against a box the map
+/// does not know) is latched again after `kill -9`, with its text; the mission it held is
+/// interrupted by the crash, the rest stay queued, and nothing moves until the stop is reset, the
+/// pose confirmed and a person resumes.
 #[test]
-fn a_latched_fault_and_the_failures_pause_survive_sigkill() {
+fn a_protective_stop_survives_sigkill() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("missions.db");
     // Across the straight line from home (700, 700) to the fridge (700, 1700).
@@ -298,34 +322,24 @@ fn a_latched_fault_and_the_failures_pause_survive_sigkill() {
     );
     assert_eq!(code, 201, "{record}");
     let faulted = first.wait_for("/status", LONG, |s| s["fault"]["fault"] == "bumper");
-    first.wait_for(&format!("/missions/{}", record["id"]), LONG, |r| {
-        r["state"]["state"] == "failed"
-    });
-    first.wait_for("/status", LONG, |s| {
-        s["queue"]["reason"]
+    let held = first.wait_for(&format!("/missions/{}", record["id"]), LONG, |r| {
+        r["held"]["reason"]
             .as_str()
-            .is_some_and(|r| r.contains("failed"))
+            .is_some_and(|r| r.contains("bumper"))
     });
+    assert_eq!(held["state"]["state"], "queued", "held, not failed: {held:#}");
     println!("before: {faulted:#}");
     first.kill_hard();
 
     // Restarted without the box, as if it had been moved away meanwhile.
     let second = Runtime::start("", &db);
     let status = second.get("/status").1;
-    assert_eq!(status["fault"]["fault"], "before-restart", "{status:#}");
-    let text = status["fault"]["text"].as_str().unwrap();
+    let text = status["stops"]["protective"]["reason"].as_str().unwrap();
     assert!(text.contains("bumper"), "{status:#}");
+    assert_eq!(status["mode"], "faulted", "{status:#}");
     let listed = conditions(&status);
     assert!(listed.contains(&"faulted".to_string()), "{status:#}");
-    let causes: Vec<&str> = status["conditions"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter_map(|c| c["cause"].as_str())
-        .collect();
-    assert_eq!(causes, ["failure", "position-unknown"], "{status:#}");
-    // The reset clears the restored fault (its cause is gone); the failure's pause remains
-    // until resumed, as the README promises.
+    // The reset clears the restored stop (its cause is gone); nothing moves until a resume.
     let (code, answer) = second.post("/faults/reset", None);
     assert_eq!(code, 200, "{answer}");
     let (code, _) = second.post(
@@ -333,15 +347,12 @@ fn a_latched_fault_and_the_failures_pause_survive_sigkill() {
         Some(json!({ "x_mm": 700.0, "y_mm": 700.0, "heading_deg": 180.0 })),
     );
     assert_eq!(code, 200);
+    stays_still(&second, Duration::from_secs(1));
     let status = second.get("/status").1;
-    assert_eq!(status["mode"], "paused", "{status:#}");
-    assert!(
-        status["queue"]["reason"]
-            .as_str()
-            .unwrap()
-            .contains("failed"),
-        "{status:#}"
-    );
+    assert!(status["stops"]["protective"].is_null(), "{status:#}");
+    assert!(!status["stops"]["waiting"].is_null(), "{status:#}");
+    let (code, answer) = second.post("/queue/resume", None);
+    assert_eq!(code, 200, "{answer}");
 }
 
 /// Issue 14 item 10: the same `Idempotency-Key` twice is one mission, also after `kill -9`.

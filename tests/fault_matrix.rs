@@ -1,6 +1,7 @@
 //! The fault matrix (README): each injected fault, in the middle of a drive, stops the motors
-//! within one sample period of being detectable, latches the named fault, loses no queued
-//! mission, and has its reset refused while the cause persists. Simulator, paused clock.
+//! within one sample period of being detectable, latches the named fault (a protective stop),
+//! loses no mission (the active one is held at the head of the queue), and has its reset refused
+//! while the cause persists. Simulator, paused clock.
 
 mod common;
 
@@ -8,11 +9,10 @@ use bedside::Robot;
 use bedside_mission::{MissionId, MissionState};
 use bedside_runtime::actors::Fault;
 use bedside_runtime::actors::Safety;
+use bedside_runtime::actors::authority::AuthorityError;
 use bedside_runtime::actors::motion::MotionEvent;
-use bedside_runtime::actors::navigator::Navigator;
-use bedside_runtime::actors::watchdog::ResetRefused;
+use bedside_runtime::authority::Refused;
 use bedside_runtime::hal::DeviceRole;
-use bedside_runtime::planner::Goal;
 use bedside_runtime::wheels::Wheel;
 use bedside_sim::{SimFault, SimHandle};
 use common::*;
@@ -33,6 +33,7 @@ struct Case {
 struct Running {
     robot: Robot,
     sim: SimHandle,
+    active: MissionId,
     queued: MissionId,
     period: Duration,
 }
@@ -44,7 +45,7 @@ async fn driving() -> Running {
     let period = config.sampler.period();
     let (robot, sim) = start(&config).await;
     let mut motion = robot.motion.subscribe_events();
-    robot
+    let active = robot
         .missions
         .submit(go_to(place(3000.0, 700.0, 0.0)))
         .await
@@ -67,6 +68,7 @@ async fn driving() -> Running {
     Running {
         robot,
         sim,
+        active,
         queued,
         period,
     }
@@ -92,6 +94,7 @@ async fn run_case(case: Case) {
     let Running {
         robot,
         sim,
+        active,
         queued,
         period,
     } = driving().await;
@@ -115,77 +118,73 @@ async fn run_case(case: Case) {
         case.fault
     );
     assert_eq!(robot.motion.status().command.left.fraction(), 0.0);
-    // No queued mission lost.
-    tokio::time::sleep(Duration::from_millis(500)).await;
+    // No mission lost: the active one is held at the head of the queue, the next one queued.
+    let held = wait_held(&robot, active).await;
+    assert_eq!(held.state, MissionState::Queued, "{:?}", case.fault);
     assert_eq!(
         robot.missions.get(queued).await.unwrap().state,
         MissionState::Queued
     );
-    if case.observable_at_rest {
-        match robot.watchdog.reset().await {
-            Err(ResetRefused::CauseStillPresent(cause)) => {
-                println!("{:?}: reset refused: {cause}", case.fault)
-            }
-            other => panic!(
-                "{:?}: reset while the cause persists gave {other:?}",
-                case.fault
-            ),
+    let refused_for_its_cause = |result: Result<(), AuthorityError>| match result {
+        Err(AuthorityError::Refused(Refused::CausePresent(cause))) => {
+            println!("{:?}: reset refused: {cause}", case.fault)
         }
+        other => panic!(
+            "{:?}: reset while the cause persists gave {other:?}",
+            case.fault
+        ),
+    };
+    if case.observable_at_rest {
+        refused_for_its_cause(robot.authority.reset("a test").await);
         assert!(robot.watchdog.safety().fault().is_some());
-        sim.clear(case.fault);
-        // Long enough for a read started under the fault to finish and two good ones to follow.
-        tokio::time::sleep(Duration::from_millis(500) + period * 4).await;
-        robot
-            .watchdog
-            .reset()
-            .await
-            .expect("reset once the cause is gone");
+        assert!(robot.authority.view().protective.is_some());
     } else {
         // A dead encoder cannot be told from a wheel at rest: the reset is accepted, and the
-        // first drive finds it again.
+        // first drive (the held mission, going on after a resume) finds it again.
         robot
-            .watchdog
-            .reset()
+            .authority
+            .reset("a test")
             .await
             .expect("reset accepted at rest");
-        // A drive outside the queue (which stays paused, its mission waiting).
-        let navigator = Navigator {
-            geometry: config().platform.geometry(),
-            motion: robot.motion.clone(),
-            odometer: robot.odometer.clone(),
-            tolerance: config().navigation.tolerance(&config().platform),
-            longest_leg_mm: config().room.diagonal_mm(),
-        };
-        let pose = robot.odometer.pose();
-        let ahead = Goal {
-            x_mm: pose.x_mm + 500.0 * pose.heading_rad.cos(),
-            y_mm: pose.y_mm + 500.0 * pose.heading_rad.sin(),
-            heading_rad: None,
-        };
-        let drive = navigator.drive(std::slice::from_ref(&ahead)).await;
-        assert!(drive.is_err(), "the drive is stopped again");
+        robot
+            .authority
+            .resume("a test")
+            .await
+            .expect("resumed after the reset");
         let (fault, _) = latched(&robot).await;
         assert!(
             (case.named)(&fault),
             "found again on the next drive: {fault:?}"
         );
-        sim.clear(case.fault);
-        // Long enough for a read started under the fault to finish and two good ones to follow.
-        tokio::time::sleep(Duration::from_millis(500) + period * 4).await;
-        robot
-            .watchdog
-            .reset()
-            .await
-            .expect("reset once the cause is gone");
+        wait_held(&robot, active).await;
     }
-    // The queued mission still runs to the end once the queue is resumed.
+    sim.clear(case.fault);
+    // Long enough for a read started under the fault to finish and two good ones to follow.
+    tokio::time::sleep(Duration::from_millis(500) + period * 4).await;
+    robot
+        .authority
+        .reset("a test")
+        .await
+        .expect("reset once the cause is gone");
+    // Nothing moves until a person resumes; then both missions run to their end.
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    assert_eq!(
+        robot.missions.get(active).await.unwrap().state,
+        MissionState::Queued,
+        "the reset started nothing"
+    );
     let mut events = robot.missions.subscribe();
-    let _ = robot.missions.resume().await;
+    robot.authority.resume("a test").await.expect("resumed");
     let (record, _) =
         tokio::time::timeout(Duration::from_secs(600), run_to_end(&mut events, queued))
             .await
             .expect("the queued mission finishes");
     assert_eq!(record.state, MissionState::Done, "{:?}", case.fault);
+    assert_eq!(
+        robot.missions.get(active).await.unwrap().state,
+        MissionState::Done,
+        "the held mission went on first"
+    );
 }
 
 #[tokio::test(start_paused = true)]
@@ -253,7 +252,12 @@ async fn encoder_dropout_is_a_backend_error() {
 #[tokio::test(start_paused = true)]
 async fn delayed_counters_are_stale_samples() {
     let config = config();
-    let stale = config.sampler.period() * config.watchdog.stale_after_periods;
+    // Stale once the robot, at its speed, could have gone its blind-travel bound.
+    let fastest = config.controller.max_speed_mm_s;
+    let bounds = config
+        .watchdog
+        .stale_bounds(config.sampler.period(), fastest);
+    let stale = Duration::from_secs_f64(bounds.blind_travel_mm / fastest);
     run_case(Case {
         fault: SimFault::DelayedCounters { delay_ms: 300 },
         detectable_after: stale,

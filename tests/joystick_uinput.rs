@@ -140,20 +140,22 @@ async fn a_uinput_gamepad_drives_the_robot_and_unplugging_it_stops_it() {
         bedside_runtime::actors::Safety::Clear
     );
     assert!(
-        matches!(robot.modes.mode(), Mode::Manual { .. }),
+        matches!(robot.authority.mode(), Mode::Manual { .. }),
         "{:?}",
-        robot.modes.mode()
+        robot.authority.mode()
     );
     robot.shutdown().await;
 }
 
 async fn wait(robot: &Robot, wanted: impl Fn(&Mode) -> bool) {
-    let mut modes = robot.modes.subscribe();
-    let waited = tokio::time::timeout(Duration::from_secs(20), modes.wait_for(|m| wanted(m))).await;
+    let mut views = robot.authority.subscribe();
+    let waited =
+        tokio::time::timeout(Duration::from_secs(20), views.wait_for(|v| wanted(&v.control)))
+            .await;
     assert!(
         matches!(waited, Ok(Ok(_))),
         "the mode did not change: it is {:?}, safety {:?}",
-        robot.modes.mode(),
+        robot.authority.mode(),
         robot.watchdog.safety()
     );
 }

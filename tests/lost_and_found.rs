@@ -72,12 +72,16 @@ async fn start_with_joystick(
 }
 
 async fn wait_for_mode(robot: &Robot, wanted: impl Fn(&Mode) -> bool) -> Mode {
-    let mut modes = robot.modes.subscribe();
-    tokio::time::timeout(Duration::from_secs(120), modes.wait_for(|m| wanted(m)))
-        .await
-        .expect("the mode changes in time")
-        .expect("the mode actor runs")
-        .clone()
+    let mut views = robot.authority.subscribe();
+    tokio::time::timeout(
+        Duration::from_secs(120),
+        views.wait_for(|v| wanted(&v.control)),
+    )
+    .await
+    .expect("the mode changes in time")
+    .expect("the motion authority runs")
+    .control
+    .clone()
 }
 
 #[tokio::test(start_paused = true)]
@@ -123,7 +127,7 @@ async fn after_wheel_slip_the_home_fix_brings_odometry_back_within_10_mm_and_hal
         "heading error after the fix: {:.3}°",
         fixed.1
     );
-    assert_eq!(robot.modes.mode(), Mode::Autonomous);
+    assert_eq!(robot.authority.mode(), Mode::Autonomous);
     assert_eq!(robot.odometer.estimate().distance_since_fix_mm, 0.0);
 }
 
@@ -171,7 +175,7 @@ async fn a_box_in_front_of_a_wall_rejects_the_fix_and_the_robot_is_lost() {
     assert!(matches!(robot.missions.state(), QueueState::Paused { .. }));
     assert!((sim.true_pose().position() - before.position()).norm() < 1.0);
     assert!(
-        robot.missions.resume().await.is_err(),
+        robot.authority.resume("a test").await.is_err(),
         "resuming while lost is refused"
     );
 }
@@ -190,7 +194,7 @@ async fn a_lost_robot_is_driven_home_with_the_joystick_and_the_queue_resumes() {
         parse_script(include_str!("data/drive-home.jsonl")).expect("the recording parses");
     let (robot, sim, open_gate) = start_with_joystick(&config, recording).await;
     // "At home"? The ranges put the robot a metre from the home pose: lost.
-    robot.modes.at_home().await.unwrap();
+    robot.authority.at_home("a test").await.unwrap();
     wait_for_mode(&robot, |m| matches!(m, Mode::Lost { .. })).await;
     let held = robot
         .missions
@@ -199,9 +203,16 @@ async fn a_lost_robot_is_driven_home_with_the_joystick_and_the_queue_resumes() {
         .unwrap();
     let mut events = robot.missions.subscribe();
 
-    // The patient picks up the joystick: take control, drive home, release, "at home".
+    // The patient picks up the joystick: take control, drive home, release, "at home", and
+    // (once re-localised: the fix itself starts nothing) give control back.
     open_gate.send(()).unwrap();
     wait_for_mode(&robot, |m| *m == Mode::Manual { lost: true }).await;
+    wait_for_mode(&robot, |m| *m == Mode::Manual { lost: false }).await;
+    assert_eq!(
+        robot.missions.get(held).await.unwrap().state,
+        MissionState::Queued,
+        "re-localised, still in the patient's hands: the mission waits"
+    );
     wait_for_mode(&robot, |m| *m == Mode::Autonomous).await;
     let truth = sim.true_pose();
     let home = config.places["home"].pose();
@@ -263,13 +274,13 @@ async fn releasing_the_dead_man_mid_drive_stops_the_robot_within_one_sample() {
         "stopped within one sample of the release"
     );
     // Still in the patient's hands (missions held), just not moving.
-    assert_eq!(robot.modes.mode(), Mode::Manual { lost: false });
+    assert_eq!(robot.authority.mode(), Mode::Manual { lost: false });
     // Manual driving never went above the manual speed limit.
     assert!(robot.odometer.estimate().distance_since_fix_mm > 100.0);
 }
 
-/// Issue 14 item 13: a fault latched while the robot is lost does not hide that it is lost, nor
-/// the queue's pause: the status lists all three.
+/// Issue 14 item 13: an e-stop latched while the robot is lost does not hide that it is lost, nor
+/// that the missions wait for a person: the status lists all three.
 #[tokio::test(start_paused = true)]
 async fn a_fault_over_a_lost_robot_shows_the_fault_the_lost_pose_and_the_pause() {
     let config = basket_before_the_wall();
@@ -277,7 +288,7 @@ async fn a_fault_over_a_lost_robot_shows_the_fault_the_lost_pose_and_the_pause()
     let (home, _) = run_mission(&robot, Mission::Home).await;
     assert!(matches!(home.state, MissionState::Failed { .. }));
     wait_for_mode(&robot, |m| matches!(m, Mode::Lost { .. })).await;
-    robot.watchdog.emergency_stop("nurse call");
+    robot.authority.estop("nurse call", "a test").await.unwrap();
     wait_for_mode(&robot, |m| matches!(m, Mode::StoppedOnFault { .. })).await;
     let api = bedside::api::ApiState::new(&robot, config.platform.mm_per_pulse);
     let status = bedside::api::status::snapshot(&api).await.unwrap();
@@ -299,16 +310,14 @@ async fn a_fault_over_a_lost_robot_shows_the_fault_the_lost_pose_and_the_pause()
         "{:?}",
         status.control
     );
-    assert_eq!(
-        status.position.state,
-        bedside_mission::PositionState::Unknown
-    );
+    assert_eq!(status.position.state, "unknown");
 }
 
-/// Issue 14 item 6: after a restart on which the robot had moved, a successful home fix lifts
-/// the "position unknown" pause (only that one), and the status says where the pose came from.
+/// Issue 14 item 6, and issue 25 item 4: after a restart on which the robot had moved, the pose
+/// is unknown and the missions wait; a successful home fix trusts the pose again (the status
+/// says where it came from) but starts nothing: only a person's resume lets the missions go.
 #[tokio::test(start_paused = true)]
-async fn after_a_restart_a_home_fix_lifts_the_position_unknown_pause() {
+async fn after_a_restart_a_home_fix_trusts_the_pose_and_a_resume_lets_the_missions_go() {
     let dir = tempfile::tempdir().unwrap();
     let mut config = config();
     config.missions.database = Some(dir.path().join("missions.db"));
@@ -319,7 +328,7 @@ async fn after_a_restart_a_home_fix_lifts_the_position_unknown_pause() {
         robot.shutdown().await;
     }
     let (robot, _sim) = start(&config).await;
-    assert!(robot.missions.restored().position_unknown);
+    assert!(robot.missions.restored().moved);
     let api = bedside::api::ApiState::new(&robot, config.platform.mm_per_pulse);
     let before = bedside::api::status::snapshot(&api).await.unwrap();
     assert!(
@@ -327,26 +336,32 @@ async fn after_a_restart_a_home_fix_lifts_the_position_unknown_pause() {
         "not autonomous while the position is unknown: {:?}",
         before.control
     );
-    assert_eq!(
-        before.position.state,
-        bedside_mission::PositionState::Unknown
-    );
+    assert_eq!(before.position.state, "unknown");
+    let waiting = robot
+        .missions
+        .submit(go_to(place(1500.0, 1500.0, 90.0)))
+        .await
+        .unwrap();
     let fix = robot
-        .modes
-        .at_home_and_wait(Duration::from_secs(30))
+        .authority
+        .at_home_and_wait("a test", Duration::from_secs(30))
         .await
         .expect("the fix succeeds at home");
     println!("fixed: {} -> {}", fix.before, fix.after);
-    let mut state = robot.missions.subscribe_state();
-    tokio::time::timeout(
-        Duration::from_secs(5),
-        state.wait_for(|s| *s == QueueState::Running),
-    )
-    .await
-    .expect("the queue runs again")
-    .unwrap();
+    tokio::time::sleep(Duration::from_secs(5)).await;
+    let fixed = bedside::api::status::snapshot(&api).await.unwrap();
+    assert_eq!(fixed.control, Mode::Autonomous);
+    assert_eq!(fixed.position.state, "fixed");
+    assert!(matches!(robot.missions.state(), QueueState::Paused { .. }));
+    assert_eq!(
+        robot.missions.get(waiting).await.unwrap().state,
+        MissionState::Queued,
+        "the fix started nothing"
+    );
+    let mut events = robot.missions.subscribe();
+    robot.authority.resume("a test").await.expect("resumed");
+    let (record, _) = run_to_end(&mut events, waiting).await;
+    assert_eq!(record.state, MissionState::Done);
     let after = bedside::api::status::snapshot(&api).await.unwrap();
-    assert_eq!(after.control, Mode::Autonomous);
-    assert_eq!(after.position.state, bedside_mission::PositionState::Fixed);
     assert!(after.conditions.is_empty(), "{:#?}", after.conditions);
 }

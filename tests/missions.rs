@@ -64,7 +64,7 @@ async fn urgent_missions_run_before_normal_ones() {
     let config = room_with_places();
     let (robot, _sim) = start(&config).await;
     let mut events = robot.missions.subscribe();
-    robot.missions.pause("loading").await.unwrap();
+    robot.authority.pause("loading", "a test").await.unwrap();
     for (p, priority) in [
         ("shelf", Priority::Normal),
         ("bedside", Priority::Normal),
@@ -72,7 +72,7 @@ async fn urgent_missions_run_before_normal_ones() {
     ] {
         robot.missions.submit_with(go(p), priority).await.unwrap();
     }
-    robot.missions.resume().await.unwrap();
+    robot.authority.resume("a test").await.unwrap();
     let ids: Vec<u64> = finished_order(&mut events, 3)
         .await
         .iter()
@@ -158,7 +158,7 @@ async fn a_confirmed_pose_is_where_the_next_drive_starts_from() {
     let config = room_with_places();
     let (robot, _sim) = start(&config).await;
     let told = place(1500.0, 1200.0, 45.0).pose();
-    let confirmed = robot.missions.confirm_pose(Some(told)).await.unwrap();
+    let confirmed = robot.missions.confirm_pose(Some(told), "a test").await.unwrap();
     assert_eq!(confirmed, told);
     // Applied by the time the call returns: the very next plan starts there.
     let estimate = robot.odometer.estimate();

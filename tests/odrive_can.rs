@@ -10,7 +10,7 @@ mod common;
 
 use bedside::emulate::OdriveArgs;
 use bedside::{BedsideSettings, Robot};
-use bedside_mission::{Mission, MissionState};
+use bedside_mission::{Mission, MissionRecord, MissionState};
 use bedside_runtime::actors::Fault;
 use bedside_runtime::hal::ErrorKind;
 use bedside_socketcan::candump::parse_line;
@@ -204,10 +204,10 @@ async fn fetch_and_home_missions_complete_over_can() {
 }
 
 /// Drives towards a far goal, injects `injection` once both wheels move, and returns how long
-/// the motors took to stop, the latched fault and the mission's end.
+/// the motors took to stop, the latched fault and the mission as the stop held it.
 async fn inject_mid_drive(
     injection: Injection,
-) -> Option<(Duration, Fault, MissionState, EmulatorStatus)> {
+) -> Option<(Duration, Fault, MissionRecord, EmulatorStatus)> {
     let vcan = bus()?;
     let config = can_config(vcan.name());
     let emulator = bedside::emulate::start(&config, &args(vcan.name(), [0, 1])).unwrap();
@@ -234,9 +234,9 @@ async fn inject_mid_drive(
         both_stopped,
     )
     .await;
-    let (record, _) = tokio::time::timeout(Duration::from_secs(5), run_to_end(&mut events, id))
+    let record = tokio::time::timeout(Duration::from_secs(5), run_until_held(&mut events, id))
         .await
-        .expect("the mission ends");
+        .expect("the mission is held");
     let fault = robot
         .watchdog
         .safety()
@@ -246,7 +246,7 @@ async fn inject_mid_drive(
     let status = emulator.status();
     robot.shutdown().await;
     drop(emulator);
-    Some((stopped - injected, fault, record.state, status))
+    Some((stopped - injected, fault, record, status))
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -273,7 +273,7 @@ async fn heartbeat_loss_stops_both_motors_within_the_timeout_and_latches_the_fau
             .contains("heartbeat lost on node 0 (left wheel)"),
         "{error}"
     );
-    assert!(matches!(state, MissionState::Failed { reason } if reason.contains("heartbeat lost")));
+    assert!(held_reason(&state).contains("heartbeat lost"), "{state:?}");
     // Both axes got the Estop, not only the silent one.
     assert!(
         status.axes.left.estops >= 1 && status.axes.right.estops >= 1,
@@ -303,7 +303,7 @@ async fn an_axis_error_is_decoded_and_reported() {
         ),
         "{error}"
     );
-    assert!(matches!(state, MissionState::Failed { reason } if reason.contains("MOTOR_FAILED")));
+    assert!(held_reason(&state).contains("MOTOR_FAILED"), "{state:?}");
     assert!(
         status.axes.left.estops >= 1,
         "the healthy axis is stopped too: {status:?}"
@@ -330,7 +330,7 @@ async fn a_node_gone_silent_stops_both_motors() {
             .contains("encoder estimates lost on node 1 (right wheel)"),
         "{error}"
     );
-    assert!(matches!(state, MissionState::Failed { .. }));
+    held_reason(&state);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -48,6 +48,15 @@ async fn moving_robot(
     (robot, sim, missions)
 }
 
+/// The next mission a stop held.
+async fn held(events: &mut broadcast::Receiver<MissionEvent>) -> MissionRecord {
+    loop {
+        if let MissionEvent::Held(record) = events.recv().await.expect("events flow") {
+            return record;
+        }
+    }
+}
+
 async fn finished(events: &mut broadcast::Receiver<MissionEvent>) -> MissionRecord {
     loop {
         if let MissionEvent::Finished(record) = events.recv().await.expect("events flow") {
@@ -77,12 +86,10 @@ async fn slow_counter_reads_past_the_bound_are_an_overrun_fault_that_stops_the_r
             limit: LIMIT
         })
     );
-    let record = finished(&mut missions).await;
-    assert!(
-        matches!(&record.state, MissionState::Failed { reason } if reason.contains("overran")),
-        "{:?}",
-        record.state
-    );
+    let record = held(&mut missions).await;
+    let reason = &record.held.as_ref().expect("held").reason;
+    assert!(reason.contains("overran"), "{reason}");
+    assert_eq!(record.state, MissionState::Queued, "held, not failed");
     // The motors stopped, and the robot stopped well short of the goal.
     assert!(sim.command().left.is_stop() && sim.command().right.is_stop());
     assert!(sim.true_pose().x_mm < 6000.0);

@@ -61,11 +61,14 @@ async fn an_injected_fault_is_recorded_in_order_with_the_samples_around_it() {
         tokio::time::sleep(Duration::from_secs(3)).await;
         bumped.inject(SimFault::BumperPress { mask: 1 });
     });
-    let (record, _) = run_mission(&robot, go_to(place(5000.0, 1500.0, 0.0))).await;
-    assert!(
-        matches!(record.state, MissionState::Failed { .. }),
-        "{record:?}"
-    );
+    let mut events = robot.missions.subscribe();
+    let id = robot
+        .missions
+        .submit(go_to(place(5000.0, 1500.0, 0.0)))
+        .await
+        .expect("mission accepted");
+    let record = run_until_held(&mut events, id).await;
+    assert!(held_reason(&record).contains("bumper"), "{record:?}");
     bump.await.expect("bump task");
     let report = {
         // A moment at rest, faulted, so that samples after the stop are recorded too.

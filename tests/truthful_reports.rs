@@ -52,9 +52,9 @@ fn status_prints_every_condition_in_words() {
     assert_eq!(code, Some(0), "{out}");
     for line in [
         "mode: faulted",
-        "emergency stop latched: nurse call",
-        "paused (operator): patient asleep",
-        "control: nobody: stopped on a fault",
+        "emergency stop latched: nurse call (by the HTTP API)",
+        "paused: patient asleep",
+        "control: nobody: stopped (emergency stop requested: nurse call)",
         "position: confirmed",
     ] {
         assert!(out.contains(line), "`{line}` missing from:\n{out}");

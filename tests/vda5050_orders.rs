@@ -256,7 +256,10 @@ fn cancel_order_mid_drive_stops_the_robot_and_clears_the_order() {
 }
 
 #[test]
-fn start_pause_holds_the_order_at_a_node_and_stop_pause_resumes_it() {
+/// Issue 25 item 3: `startPause` is "no more AGV driving movements — reaching the next node is not
+/// necessary": the robot brakes where it is (between home and the fridge), the action finishes
+/// once it stands, and `stopPause` goes on with the same order from there.
+fn start_pause_stops_between_nodes_and_stop_pause_resumes_the_order() {
     if !have_mosquitto() {
         return;
     }
@@ -277,10 +280,10 @@ fn start_pause_holds_the_order_at_a_node_and_stop_pause_resumes_it() {
     });
     assert_eq!(paused["paused"], true);
     assert_eq!(paused["driving"], false);
-    // The leg under way ends at fridge; shelf waits.
-    assert_eq!(paused["lastNodeId"], "fridge", "{paused:#}");
+    // Stopped on the edge to the fridge, not at the fridge.
+    assert_eq!(paused["lastNodeId"], "home", "{paused:#}");
     let held = w.state_after(w.master.mark(), |s| s["paused"] == true);
-    assert_eq!(held["lastNodeId"], "fridge");
+    assert_eq!(held["lastNodeId"], "home");
     assert_eq!(held["driving"], false);
     w.master
         .instant(json!([{"actionType": "stopPause", "actionId": "p-2", "blockingType": "HARD"}]));

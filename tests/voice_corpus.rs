@@ -352,7 +352,7 @@ fn a_run_that_listens_on_stdin_queues_a_spoken_fetch_and_e_stops_on_stop() {
         runtime.output()
     );
     let status = runtime.get("/status").1;
-    assert!(status["fault"].is_null(), "no stop yet: {status:#}");
+    assert!(status["stops"]["estop"].is_null(), "no stop yet: {status:#}");
     assert_eq!(
         status["voice"]["heard"], "robot bring me the water",
         "{status:#}"
@@ -361,10 +361,10 @@ fn a_run_that_listens_on_stdin_queues_a_spoken_fetch_and_e_stops_on_stop() {
         .write_all(&raw_said(corpus, "stop", 1.5))
         .expect("the recording goes to the run");
     let status = runtime.wait_for("/status", Duration::from_secs(30), |s| {
-        !s["fault"].is_null()
+        !s["stops"]["estop"].is_null()
     });
     assert!(
-        status["fault"].to_string().contains("voice: stop"),
+        status["stops"]["estop"].to_string().contains("voice: stop"),
         "an e-stop with the voice's reason: {status:#}"
     );
     assert_eq!(
@@ -516,10 +516,10 @@ fn a_run_that_listens_to_an_alsa_capture_device_queues_a_spoken_fetch_and_e_stop
         &[("ALSA_CONFIG_PATH", &alsa)],
     );
     let status = runtime.wait_for("/status", Duration::from_secs(60), |s| {
-        !s["fault"].is_null()
+        !s["stops"]["estop"].is_null()
     });
     assert!(
-        status["fault"].to_string().contains("voice: stop"),
+        status["stops"]["estop"].to_string().contains("voice: stop"),
         "{status:#}\n{:#?}",
         runtime.output()
     );

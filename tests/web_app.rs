@@ -185,7 +185,10 @@ fn stop_during_a_drive_latches_the_emergency_stop() {
         json!([]),
     );
     let status = robot.get("/status").1;
-    assert_eq!(status["fault"]["fault"], "emergency-stop", "{status:#}");
+    assert_eq!(
+        status["stops"]["estop"]["by"], "the patient's screen",
+        "{status:#}"
+    );
     assert_eq!(status["mode"], "faulted", "{status:#}");
     println!(
         "figure: STOP click to emergency stop latched and stored: {:.1} ms (sample period 50 ms)",
@@ -198,8 +201,11 @@ fn stop_during_a_drive_latches_the_emergency_stop() {
     browser.wait_text("#now", "Stopped", WAIT);
     browser.wait_text("#stopped-help", "press Continue", WAIT);
     browser.screenshot("patient-stopped-phone");
+    // Continue: the patient's reset and resume in one (issue 25 item 10).
     browser.click("#continue");
-    robot.wait_for("/status", WAIT, |s| s["fault"].is_null());
+    robot.wait_for("/status", WAIT, |s| {
+        s["stops"]["estop"].is_null() && s["stops"]["waiting"].is_null()
+    });
 }
 
 /// The status stream's loss shows as "disconnected", and the map's pose stops being live.

@@ -26,8 +26,14 @@
     return s;
   }
 
+  // Which view asks (the robot records who pressed a stop).
+  const CLIENT = `web-${view}`;
+  // This page's own id for the joystick's lease: a second page is told another device drives.
+  // (getRandomValues, not randomUUID: the robot is served over plain HTTP, not a secure context.)
+  const PAGE_ID = Array.from(crypto.getRandomValues(new Uint8Array(8)), (b) => b.toString(16).padStart(2, "0")).join("");
+
   async function api(method, path, body) {
-    const headers = { "X-Bedside-Client": "web" };
+    const headers = { "X-Bedside-Client": CLIENT };
     const init = { method, headers, credentials: "same-origin" };
     if (body !== undefined) {
       headers["Content-Type"] = "application/json";
@@ -85,11 +91,21 @@
     $("stop").textContent = t("stop");
     $("switch-view").textContent = view === "care" ? "Patient view" : "Caregiver view";
     $("switch-view").href = view === "care" ? "/" : "/care";
-    $("stop").addEventListener("click", async () => {
-      const r = await api("POST", "/estop", { reason: "STOP on the web app" });
-      if (!r.ok) alertBanner(`STOP failed: ${errorOf(r)}`);
-    });
   }
+
+  // STOP works from the first moment the page is there — on the sign-in screen too: an e-stop is
+  // something anyone in the room may press (the API takes it without the token).
+  $("stop").addEventListener("click", async () => {
+    const r = await api("POST", "/estop", { reason: view === "care" ? "STOP on the caregiver's screen" : "STOP on the patient's screen" });
+    // Before the page has its words (the sign-in screen), in English.
+    if (r.ok) {
+      if (!config) alertBanner("Stopped");
+    } else if (config) {
+      alertBanner(t("stop_failed", { error: errorOf(r) }));
+    } else {
+      alertBanner(`STOP did not reach the robot (${errorOf(r)}). Press it again, or hold the robot back by hand.`);
+    }
+  });
 
   function alertBanner(message) {
     const b = $("banner");
@@ -182,8 +198,23 @@
     return t("going_to", { place: m.place || "place" });
   }
 
-  function fault() { return status && status.fault; }
   const condition = (name) => status ? status.conditions.find((c) => c.condition === name) : null;
+
+  // The stop that holds the robot, most pressing first: an e-stop, a protective stop (a bumper
+  // contact, or another), a pause, or the missions waiting for someone to say "go on".
+  function stopNow() {
+    if (!status || !status.stops) return null;
+    const s = status.stops;
+    if (s.estop) return { kind: "estop", reason: s.estop.reason, by: s.estop.by };
+    if (s.protective) {
+      const bumper = status.fault && status.fault.fault === "bumper";
+      return { kind: bumper ? "bumper" : "protective", reason: s.protective.reason };
+    }
+    if (s.pause) return { kind: "pause", reason: s.pause.reason };
+    if (s.waiting && !condition("manual") && !condition("lost")) return { kind: "waiting", reason: s.waiting };
+    return null;
+  }
+  const latched = () => { const s = stopNow(); return s && (s.kind === "estop" || s.kind === "bumper" || s.kind === "protective") ? s : null; };
 
   function onStatus() {
     const p = status.pose;
@@ -226,14 +257,18 @@
 
   function renderBanner() {
     const b = $("banner");
-    const f = fault();
+    const f = latched();
     const lost = condition("lost");
     if (!live) {
       b.className = "banner down"; b.textContent = t("disconnected"); b.hidden = false;
     } else if (f && view === "care") {
       // The patient view says it in its own panel, with the Continue button.
       b.className = "banner stopped";
-      b.textContent = `Stopped: ${faultText()}. Reset the fault once its cause is gone.`;
+      b.textContent = f.kind === "bumper"
+        ? `Stopped: ${f.reason}. To free it, hold the pad and drag away from the contact (it backs off slowly, only away from it); then Reset, and Resume.`
+        : f.kind === "estop"
+          ? `Emergency stop (${f.reason}, by ${f.by}). Reset it when it is safe, then Resume.`
+          : `Protective stop: ${f.reason}. Reset it once its cause is gone, then Resume.`;
       b.hidden = false;
     } else if ((lost || status.control.mode === "lost") && view === "care") {
       const reason = lost ? lost.reason : status.control.reason;
@@ -245,11 +280,11 @@
     }
   }
 
-  // A latched fault in words, from the status's conditions (the runtime words it).
+  // A latched stop in words (the runtime words it: for the caregiver view).
   function faultText() {
-    const c = status.conditions.find((c) => c.condition === "e-stopped" || c.condition === "faulted");
-    if (!c) return "a fault is latched";
-    return c.condition === "e-stopped" ? `emergency stop (${c.reason})` : c.fault;
+    const f = latched();
+    if (!f) return "nothing latched";
+    return f.kind === "estop" ? `emergency stop (${f.reason}, by ${f.by})` : f.reason;
   }
 
   // ---- Patient view ----
@@ -258,7 +293,6 @@
     $("queue-h").textContent = t("queue_title");
     $("urgent-text").textContent = t("urgent");
     $("continue").textContent = t("continue");
-    $("stopped-help").textContent = t("stopped_help");
     const box = $("items");
     box.textContent = "";
     const ask = async (button, mission, what) => {
@@ -289,9 +323,17 @@
     home.textContent = t("go_home");
     home.addEventListener("click", () => ask(home, { kind: "home" }, t("go_home")));
     box.append(home);
+    // Continue: the patient's "go on" — a reset of a stop the robot can be freed from, then a
+    // resume. What the robot answers is for the caregiver view; the patient reads plain words.
     $("continue").addEventListener("click", async () => {
-      const r = await api("POST", "/faults/reset");
-      $("continue-error").textContent = r.ok ? "" : errorOf(r);
+      const before = stopNow();
+      $("continue-error").textContent = "";
+      if (before && before.kind !== "pause" && before.kind !== "waiting") {
+        const r = await api("POST", "/faults/reset");
+        if (!r.ok) { $("continue-error").textContent = before.kind === "bumper" ? t("bumped_help") : t("needs_help"); return; }
+      }
+      const r = await api("POST", "/queue/resume");
+      if (!r.ok) $("continue-error").textContent = t("needs_help");
     });
   }
 
@@ -304,19 +346,31 @@
     return t("going_to", { place: m.place || "place" });
   }
 
+  // The patient's words for each stop, and what to do next.
+  const STOP_WORDS = {
+    estop: ["stopped", "stopped_help"],
+    bumper: ["bumped", "bumped_help"],
+    protective: ["halted", "needs_help"],
+    pause: ["paused", "paused_help"],
+    waiting: ["waiting", "waiting_help"],
+  };
+
   function renderPatient() {
     const active = activeStep();
-    const f = fault();
+    const stop = live ? stopNow() : null;
     let words;
     if (!live) words = t("disconnected");
     else if (!status) words = "…";
-    else if (f) words = t("stopped");
-    else if (active) words = describe(active);
+    else if (stop) words = t(STOP_WORDS[stop.kind][0], { reason: stop.reason || "" });
     else if (condition("lost") || condition("manual")) words = t("needs_help");
-    else if (status.queue.queue === "paused") words = t("paused", { reason: status.queue.reason || "" });
+    else if (active) words = describe(active);
     else words = t("idle");
     if ($("now").textContent !== words) $("now").textContent = words;
-    $("stopped-box").hidden = !(live && f);
+    $("stopped-box").hidden = !stop;
+    $("stopped-box").dataset.stop = stop ? stop.kind : "";
+    const help = stop ? t(STOP_WORDS[stop.kind][1]) : "";
+    if ($("stopped-help").textContent !== help) $("stopped-help").textContent = help;
+    const f = stop && stop.kind !== "pause" && stop.kind !== "waiting";
     // What `bedside listen` last heard (issue 20), where the page keeps a place for it.
     const v = live && status && status.voice;
     const heard = v ? t("heard", { text: `${v.heard} — ${v.done}` }) : "";
@@ -419,13 +473,13 @@
 
   function faultMark(f) {
     if (!f) return null;
-    return f.fault === "bumper" ? "BUMPER" : f.fault === "emergency-stop" ? "STOPPED" : "FAULT";
+    return f.kind === "bumper" ? "BUMPER" : f.kind === "estop" ? "STOPPED" : "FAULT";
   }
 
   const fmt = (v, d) => (typeof v === "number" ? v.toFixed(d) : "–");
 
   function renderCare() {
-    const f = fault();
+    const f = latched();
     map.draw(status ? {
       pose: status.pose, live, trail, fix: fixMark,
       path: drive && live ? drive.path : null,
@@ -459,9 +513,10 @@
     $("fault-text").textContent = f ? `Latched: ${faultText()}.` : "None latched.";
     $("reset").disabled = !f;
     $("pose-panel").hidden = status.position.state !== "unknown";
-    $("pose-text").textContent = `After a restart the robot does not know where it is. It last knew x ${fmt(status.pose.x_mm, 0)} mm, y ${fmt(status.pose.y_mm, 0)} mm, heading ${fmt(status.pose.heading_deg, 0)}°. Confirm only if it stands there; otherwise drive it home and press "At home now".`;
+    $("pose-text").textContent = `The robot does not know where it is (${status.position.by}). It last knew x ${fmt(status.pose.x_mm, 0)} mm, y ${fmt(status.pose.y_mm, 0)} mm, heading ${fmt(status.pose.heading_deg, 0)}°. Confirm only if it stands there; otherwise drive it home and press "At home now". Nothing moves until you then press Resume.`;
     const q = status.queue;
-    $("queue-state").textContent = q.queue === "paused" ? `Paused: ${q.reason}` : `Running; ${status.queued} queued.`;
+    $("queue-state").textContent = q.queue === "paused" ? `Held: ${q.reason}` : `Running; ${status.queued} queued.`;
+    renderPadState();
     renderQueue($("care-queue"), true);
     renderHistory();
   }
@@ -484,42 +539,83 @@
   }
 
   // ---- The on-screen joystick: hold to drive, a lease renewed at 20 Hz ----
+  // The lease is exclusive: another page holding it makes this one say so, and drive only after
+  // "Take over"; a page whose lease was taken over stops and says who has it.
   let padTimer = null, deflection = { forward: 0, turn: 0 }, inFlight = null;
+  let padWords = null, takeOver = false;
   const keys = new Set();
 
   // One drive request at a time: a slow link skips renewals rather than queueing them.
   function sendDrive() {
     if (inFlight || !live) return;
-    inFlight = api("POST", "/manual/drive", deflection).then((r) => {
+    const body = { ...deflection, client: PAGE_ID, take_over: takeOver };
+    inFlight = api("POST", "/manual/drive", body).then((r) => {
       inFlight = null;
-      if (!r.ok) { $("manual-result").textContent = `Not driving: ${errorOf(r)}`; }
+      if (r.ok) {
+        takeOver = false;
+        $("take-over").hidden = true;
+        const recovering = r.data && r.data.mover && r.data.mover.mover === "recovery";
+        padSays(recovering ? "Backing off the contact — slowly, only away from it; let go to stop" : "Driving — let go to stop");
+        return;
+      }
+      const why = errorOf(r);
+      if (padTimer === null) return;
+      // Refused: stop pressing (the robot does not move for this page) and say why.
+      endHold();
+      if (why.includes("another device")) {
+        padSays("Driving from another device: take over to drive from here");
+        $("take-over").hidden = false;
+      } else if (why.includes("took over")) {
+        padSays("Another device took over the joystick");
+      } else {
+        padSays(`Not driving: ${why}`);
+      }
     });
+  }
+
+  function padSays(words) { padWords = words; renderPadState(); }
+
+  function renderPadState() {
+    const state = $("pad-state");
+    if (!state) return;
+    const f = latched();
+    let words = padWords;
+    if (!words) {
+      words = f && f.kind === "bumper" && status && status.stops.mover && status.stops.mover.mover !== "recovery"
+        ? "Contact: hold and drag away from it to back the robot off slowly"
+        : "Not driving";
+    }
+    if (state.textContent !== words) state.textContent = words;
   }
 
   function holdPad() {
     $("pad").dataset.held = "true";
-    $("pad-state").textContent = "Driving — let go to stop";
+    padSays("Driving — let go to stop");
     if (!padTimer) {
       sendDrive();
       padTimer = setInterval(sendDrive, 50);
     }
   }
 
-  function stopPad(keepalive) {
-    const wasHeld = padTimer !== null;
+  // The page stops pressing (without telling the robot: it was refused, or lost the lease).
+  function endHold() {
     if (padTimer) clearInterval(padTimer);
     padTimer = null;
     keys.clear();
     setDeflection(0, 0);
     const pad = $("pad");
-    if (!pad) return;
-    pad.dataset.held = "false";
-    $("knob").style.transform = "";
-    $("pad-state").textContent = "Not driving";
+    if (pad) { pad.dataset.held = "false"; $("knob").style.transform = ""; }
+  }
+
+  function stopPad(keepalive) {
+    const wasHeld = padTimer !== null;
+    endHold();
+    if (!$("pad")) return;
     if (wasHeld) {
+      padSays(null);
       // The lease stops the robot anyway; this only stops it sooner. A drive request still on
       // its way would press the dead-man again (for one lease): stop again once it is in.
-      const stop = () => fetch("/manual/drive/stop", { method: "POST", keepalive: !!keepalive, credentials: "same-origin", headers: { "X-Bedside-Client": "web" } }).catch(() => {});
+      const stop = () => fetch("/manual/drive/stop", { method: "POST", keepalive: !!keepalive, credentials: "same-origin", headers: { "X-Bedside-Client": CLIENT, "Content-Type": "application/json" }, body: JSON.stringify({ client: PAGE_ID }) }).catch(() => {});
       stop();
       if (inFlight) inFlight.then(stop);
     }
@@ -580,6 +676,11 @@
     pad.addEventListener("blur", () => stopPad());
     document.addEventListener("visibilitychange", () => { if (document.hidden) stopPad(true); });
     window.addEventListener("pagehide", () => stopPad(true));
+    $("take-over").addEventListener("click", () => {
+      takeOver = true;
+      $("take-over").hidden = true;
+      padSays("Hold the pad to take over");
+    });
   }
 
   start();

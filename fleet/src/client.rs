@@ -19,10 +19,9 @@ use crate::store::OrderStore;
 use crate::timestamp;
 use crate::topics::Topics;
 use bedside_mission::{
-    MissionEvent, MissionHandle, MissionId, PauseCause, Priority, RouteMap, RouteSettings,
-    Submitted,
+    MissionEvent, MissionHandle, MissionId, Priority, RouteMap, RouteSettings, Submitted,
 };
-use bedside_runtime::actors::mode_switch::ModeHandle;
+use bedside_runtime::actors::authority::AuthorityHandle;
 use bedside_runtime::actors::motion::{MotionHandle, MotionState};
 use bedside_runtime::actors::odometer::OdometerHandle;
 use bedside_runtime::actors::watchdog::WatchdogHandle;
@@ -55,7 +54,8 @@ pub struct FleetParts {
     pub missions: MissionHandle,
     pub odometer: OdometerHandle,
     pub motion: MotionHandle,
-    pub modes: ModeHandle,
+    /// Who may move the robot: `startPause`, `stopPause` and every stop go here.
+    pub authority: AuthorityHandle,
     pub watchdog: WatchdogHandle,
     pub places: Places,
     pub routes: RouteSettings,
@@ -245,8 +245,8 @@ impl Core {
     ) {
         let mut events = self.parts.missions.subscribe();
         let mut safety = self.parts.watchdog.subscribe();
-        let mut mode = self.parts.modes.subscribe();
-        let mut position = self.parts.missions.subscribe_state();
+        let mut authority = self.parts.authority.subscribe();
+        let mut mode = self.parts.authority.mode();
         let mut state_tick = tokio::time::interval(self.settings.state_interval());
         state_tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         let vis_period = self.settings.visualization_period();
@@ -272,14 +272,15 @@ impl Core {
                     if changed.is_err() { break; }
                     self.publish_state();
                 }
-                changed = mode.changed() => {
+                changed = authority.changed() => {
                     if changed.is_err() { break; }
-                    let now = mode.borrow_and_update().clone();
-                    self.on_mode(now).await;
-                }
-                changed = position.changed() => {
-                    if changed.is_err() { break; }
-                    self.publish_state();
+                    let now = authority.borrow_and_update().control.clone();
+                    if now != mode {
+                        mode = now.clone();
+                        self.on_mode(now).await;
+                    } else {
+                        self.publish_state();
+                    }
                 }
                 _ = state_tick.tick() => self.publish_state(),
                 _ = vis_tick.tick(), if vis_period.is_some() => {
@@ -365,21 +366,27 @@ impl Core {
         let speed = |c: bedside_runtime::hal::DriveCommand| {
             c.fraction() * self.parts.full_command_speed_mm_s
         };
+        let view = self.parts.authority.view();
+        let fault = self.parts.watchdog.safety().fault().cloned();
         RobotStatus {
             pose: estimate.pose,
             distance_since_fix_mm: estimate.distance_since_fix_mm,
-            position: self.parts.missions.position().state,
+            pose_trust: view.pose.clone(),
             wheel_speeds_mm_s: (speed(motion.command.left), speed(motion.command.right)),
             wheel_base_mm: self.parts.wheel_base_mm,
             driving: self.driving(),
-            paused: self
-                .parts
-                .missions
-                .pauses()
-                .iter()
-                .any(|p| p.cause == PauseCause::Operator),
-            mode: self.parts.modes.mode(),
-            fault: self.parts.watchdog.safety().fault().cloned(),
+            // Anything a resume (stopPause, after a reset for an e-stop) lets go of.
+            paused: view.estop.is_some()
+                || view.protective.is_some()
+                || view.pause.is_some()
+                || view.waiting.is_some(),
+            mode: view.control,
+            estop: view.estop.map(|e| e.reason),
+            protective: view
+                .protective
+                .filter(|_| fault.is_none())
+                .map(|p| p.latch.reason),
+            fault,
         }
     }
 
@@ -396,9 +403,9 @@ impl Core {
 
     fn publish_state(&mut self) {
         let status = self.status();
+        // A pause is done once the robot stands (it brakes now, not at the next node).
         if let Some(id) = &self.pending_pause
             && !status.driving
-            && self.active_mission.is_none()
         {
             set_status(&mut self.instant, id, ActionStatus::Finished, None);
             self.pending_pause = None;
@@ -749,16 +756,24 @@ impl Core {
                 }
             },
             Instant::StartPause => {
-                missions
-                    .pause(format!("vda5050 startPause {action_id}"))
+                self.parts
+                    .authority
+                    .pause(
+                        "paused by the fleet",
+                        format!("VDA 5050 startPause {action_id}"),
+                    )
                     .await
                     .map_err(|e| e.to_string())?;
-                // Finished once the robot stands: the leg under way is finished first.
+                // Finished once the robot stands (it brakes at once, at its deceleration).
                 self.pending_pause = Some(action_id.to_string());
                 Ok(None)
             }
             Instant::StopPause => {
-                missions.resume().await.map_err(|e| e.to_string())?;
+                self.parts
+                    .authority
+                    .resume(format!("VDA 5050 stopPause {action_id}"))
+                    .await
+                    .map_err(|e| e.to_string())?;
                 if let Some(pause) = self.pending_pause.take() {
                     set_status(
                         &mut self.instant,
@@ -771,7 +786,7 @@ impl Core {
             }
             Instant::InitPosition { pose, last_node_id } => {
                 missions
-                    .confirm_pose(Some(pose))
+                    .confirm_pose(Some(pose), format!("VDA 5050 initPosition {action_id}"))
                     .await
                     .map_err(|e| e.to_string())?;
                 if let Some(node) = last_node_id {

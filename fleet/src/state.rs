@@ -7,9 +7,9 @@ use crate::messages::{
     ActionState, AgvPosition, BatteryState, EStop, Error, Header, OperatingMode, Reference,
     SafetyState, State, Velocity, Visualization,
 };
-use bedside_mission::PositionState;
 use bedside_runtime::Pose;
 use bedside_runtime::actors::Fault;
+use bedside_runtime::authority::PoseTrust;
 use bedside_runtime::mode::Mode;
 use serde_json::{Value, json};
 
@@ -22,42 +22,47 @@ pub const SCORE_HALF_DISTANCE_MM: f64 = 5_000.0;
 pub struct RobotStatus {
     pub pose: Pose,
     pub distance_since_fix_mm: f64,
-    pub position: PositionState,
+    /// Whether the motion authority trusts the pose (it does not after a restart on which the
+    /// robot had moved, nor when a home fix failed).
+    pub pose_trust: PoseTrust,
     /// Wheel speeds as commanded (mm/s), for `velocity`.
     pub wheel_speeds_mm_s: (f64, f64),
     pub wheel_base_mm: f64,
     pub driving: bool,
-    /// Whether a `startPause` (or an operator's pause) holds the queue.
+    /// The missions wait for a resume — a `startPause`, a stop, a restart — which `stopPause`
+    /// gives (after a reset, for an e-stop).
     pub paused: bool,
     pub mode: Mode,
+    /// The watchdog's latched fault.
     pub fault: Option<Fault>,
+    /// An e-stop (the motion authority's), with its reason.
+    pub estop: Option<String>,
+    /// A protective stop that is not the watchdog's (a store that cannot write), with its reason.
+    pub protective: Option<String>,
 }
 
 /// `localizationScore` in [0, 1]: 0 while the pose is unknown; otherwise 1 right after a fix or
 /// a confirmation, halving every [`SCORE_HALF_DISTANCE_MM`] of odometry since.
-pub fn localization_score(position: PositionState, distance_since_fix_mm: f64) -> f64 {
-    match position {
-        PositionState::Unknown => 0.0,
-        PositionState::Confirmed | PositionState::Fixed => {
-            1.0 / (1.0 + distance_since_fix_mm.max(0.0) / SCORE_HALF_DISTANCE_MM)
-        }
+pub fn localization_score(trusted: bool, distance_since_fix_mm: f64) -> f64 {
+    if trusted {
+        1.0 / (1.0 + distance_since_fix_mm.max(0.0) / SCORE_HALF_DISTANCE_MM)
+    } else {
+        0.0
     }
 }
 
 pub fn agv_position(status: &RobotStatus, map_id: &str) -> AgvPosition {
-    let initialized =
-        status.position != PositionState::Unknown && !matches!(status.mode, Mode::Lost { .. });
+    let initialized = matches!(status.pose_trust, PoseTrust::Trusted { .. });
     AgvPosition {
         x: status.pose.x_mm / 1000.0,
         y: status.pose.y_mm / 1000.0,
         theta: status.pose.heading_rad,
         map_id: map_id.to_string(),
         position_initialized: initialized,
-        localization_score: Some(if initialized {
-            localization_score(status.position, status.distance_since_fix_mm)
-        } else {
-            0.0
-        }),
+        localization_score: Some(localization_score(
+            initialized,
+            status.distance_since_fix_mm,
+        )),
     }
 }
 
@@ -81,14 +86,14 @@ pub fn operating_mode(mode: &Mode) -> OperatingMode {
     }
 }
 
-/// `safetyState`: a closed bumper is an e-stop that clears itself once the bumper is free
-/// (`AUTOACK`; the reset is then accepted); an emergency stop asked for over the API, the CLI
-/// or a shutdown is `REMOTE` (acknowledged by a reset there); other latched faults are no
-/// e-stop but errors.
-pub fn safety_state(fault: Option<&Fault>) -> SafetyState {
-    let e_stop = match fault {
-        Some(Fault::Bumper { .. }) => EStop::Autoack,
-        Some(Fault::EmergencyStop { .. } | Fault::BeforeRestart { .. }) => EStop::Remote,
+/// `safetyState`: an e-stop pressed anywhere (the web app, the CLI, a spoken "stop") is `REMOTE`
+/// (acknowledged by a reset there); a closed bumper is an e-stop that clears itself once the
+/// bumper is free (`AUTOACK`; the reset is then accepted); other latched faults are no e-stop but
+/// errors.
+pub fn safety_state(status: &RobotStatus) -> SafetyState {
+    let e_stop = match (&status.estop, &status.fault) {
+        (Some(_), _) => EStop::Remote,
+        (None, Some(Fault::Bumper { .. })) => EStop::Autoack,
         _ => EStop::None,
     };
     SafetyState {
@@ -109,12 +114,15 @@ pub fn fault_error(fault: &Fault) -> Error {
             )],
         ),
         Fault::Backend(_) => ("backendError", vec![]),
-        Fault::StaleSamples { age_ms } => ("staleSamples", vec![Reference::new("ageMs", age_ms)]),
-        Fault::EmergencyStop { .. } => ("emergencyStop", vec![]),
+        Fault::StaleSamples { age_ms, .. } => {
+            ("staleSamples", vec![Reference::new("ageMs", age_ms)])
+        }
+        Fault::BlindTravel { gap_ms, .. } => {
+            ("blindTravel", vec![Reference::new("gapMs", gap_ms)])
+        }
         Fault::EncoderStall { wheel, .. } => ("encoderStall", vec![Reference::new("wheel", wheel)]),
         Fault::CounterJump { wheel, .. } => ("counterJump", vec![Reference::new("wheel", wheel)]),
         Fault::Overrun { .. } => ("controlOverrun", vec![]),
-        Fault::BeforeRestart { .. } => ("faultBeforeRestart", vec![]),
     };
     let mut refs = refs;
     refs.insert(0, Reference::new("source", "watchdog"));
@@ -125,21 +133,39 @@ pub fn fault_error(fault: &Fault) -> Error {
 /// a pose unknown after a restart.
 pub fn robot_errors(status: &RobotStatus) -> Vec<Error> {
     let mut errors = Vec::new();
+    if let Some(reason) = &status.estop {
+        errors.push(Error::fatal(
+            "emergencyStop",
+            format!("an emergency stop is latched ({reason}): reset it, then stopPause"),
+            vec![Reference::new("source", "motionAuthority")],
+        ));
+    }
     if let Some(fault) = &status.fault {
         errors.push(fault_error(fault));
-    }
-    if let Mode::Lost { reason } = &status.mode {
+    } else if let Some(reason) = &status.protective {
         errors.push(Error::fatal(
+            "protectiveStop",
+            format!("a protective stop is latched ({reason}): reset it once its cause is gone"),
+            vec![Reference::new("source", "motionAuthority")],
+        ));
+    }
+    match &status.pose_trust {
+        PoseTrust::Unknown {
+            reason,
+            restarted: false,
+        } => errors.push(Error::fatal(
             "localizationLost",
             format!("the pose is not trusted: {reason}; steer the robot home or send initPosition"),
             vec![],
-        ));
-    } else if status.position == PositionState::Unknown {
-        errors.push(Error::warning(
+        )),
+        PoseTrust::Unknown {
+            restarted: true, ..
+        } => errors.push(Error::warning(
             "positionUnknown",
-            "the robot restarted after moving: send initPosition (or confirm the pose) before an order",
+            "the robot restarted after moving: send initPosition (or confirm the pose), then stopPause",
             vec![],
-        ));
+        )),
+        PoseTrust::Trusted { .. } => {}
     }
     errors
 }
@@ -207,7 +233,7 @@ pub fn build_state(
             ),
             info_level: crate::messages::InfoLevel::Info,
         }],
-        safety_state: safety_state(status.fault.as_ref()),
+        safety_state: safety_state(status),
     }
 }
 
@@ -334,13 +360,15 @@ mod tests {
         RobotStatus {
             pose: Pose::new(1200.0, 800.0, 0.5),
             distance_since_fix_mm: 0.0,
-            position: PositionState::Fixed,
+            pose_trust: PoseTrust::Trusted { by: "test".into() },
             wheel_speeds_mm_s: (100.0, 300.0),
             wheel_base_mm: 400.0,
             driving: true,
             paused: false,
             mode: Mode::Autonomous,
             fault: None,
+            estop: None,
+            protective: None,
         }
     }
 
@@ -349,16 +377,29 @@ mod tests {
         let bumper = Fault::Bumper {
             switches: BumperState { closed_mask: 1 },
         };
-        assert_eq!(safety_state(Some(&bumper)).e_stop, EStop::Autoack);
-        let estop = Fault::EmergencyStop {
-            reason: "nurse".into(),
+        let with = |fault: Option<Fault>, estop: Option<&str>| RobotStatus {
+            fault,
+            estop: estop.map(str::to_string),
+            ..status()
         };
-        assert_eq!(safety_state(Some(&estop)).e_stop, EStop::Remote);
+        assert_eq!(safety_state(&with(Some(bumper.clone()), None)).e_stop, EStop::Autoack);
+        assert_eq!(safety_state(&with(None, Some("nurse"))).e_stop, EStop::Remote);
         assert_eq!(
-            safety_state(Some(&Fault::StaleSamples { age_ms: 300 })).e_stop,
-            EStop::None
+            safety_state(&with(Some(bumper.clone()), Some("nurse"))).e_stop,
+            EStop::Remote
         );
-        assert_eq!(safety_state(None).e_stop, EStop::None);
+        let stale = Fault::StaleSamples {
+            age_ms: 300,
+            blind_mm: 60.0,
+            bound_mm: 50.0,
+        };
+        assert_eq!(safety_state(&with(Some(stale), None)).e_stop, EStop::None);
+        assert_eq!(safety_state(&status()).e_stop, EStop::None);
+        assert!(
+            robot_errors(&with(None, Some("nurse")))
+                .iter()
+                .any(|e| e.error_type == "emergencyStop")
+        );
         let e = fault_error(&bumper);
         assert_eq!(
             (e.error_type.as_str(), e.error_level),
@@ -381,6 +422,10 @@ mod tests {
             mode: Mode::Lost {
                 reason: "slip".into(),
             },
+            pose_trust: PoseTrust::Unknown {
+                reason: "slip".into(),
+                restarted: false,
+            },
             ..status()
         };
         let p = agv_position(&lost, "room");
@@ -392,7 +437,10 @@ mod tests {
                 .any(|e| e.error_type == "localizationLost")
         );
         let unknown = RobotStatus {
-            position: PositionState::Unknown,
+            pose_trust: PoseTrust::Unknown {
+                reason: "restart".into(),
+                restarted: true,
+            },
             ..status()
         };
         assert!(!agv_position(&unknown, "room").position_initialized);

@@ -44,6 +44,18 @@ pub struct MissionRecord {
     /// back instead of a second mission, also after a restart.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub idempotency_key: Option<String>,
+    /// A stop took it off the robot while it was active (a pause, an e-stop, a protective stop, a
+    /// take-over): it is queued again at the head of the queue and goes on from step `step`,
+    /// re-planned from where the robot stands, once the missions may move.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub held: Option<HeldAt>,
+}
+
+/// Where a held mission goes on, and what held it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HeldAt {
+    pub step: usize,
+    pub reason: String,
 }
 
 /// A drive that ended off target: where to, and by how much.
@@ -78,11 +90,16 @@ impl MissionRecord {
             odometry: None,
             off_target: Vec::new(),
             idempotency_key: None,
+            held: None,
         }
     }
 
-    /// Moves to `state`, stamping the start or the end.
+    /// Moves to `state`, stamping the start or the end. A mission that ends (or starts again)
+    /// is no longer held.
     pub fn set_state(&mut self, state: MissionState) {
+        if !matches!(state, MissionState::Queued) {
+            self.held = None;
+        }
         if matches!(state, MissionState::Active { .. }) && self.started_ms.is_none() {
             self.started_ms = Some(now_ms());
         }
@@ -144,7 +161,8 @@ impl MissionBook {
         self.records.push(record);
     }
 
-    /// The queued mission to run next: the most urgent, then the earliest accepted.
+    /// The queued mission to run next: one a stop held (it was active: it goes on first), then
+    /// the most urgent, then the earliest accepted.
     pub fn next_queued(&self) -> Option<MissionId> {
         self.queued().next().map(|r| r.id)
     }
@@ -156,7 +174,7 @@ impl MissionBook {
             .iter()
             .filter(|r| r.state == MissionState::Queued)
             .collect();
-        queued.sort_by_key(|r| (std::cmp::Reverse(r.priority), r.id));
+        queued.sort_by_key(|r| (r.held.is_none(), std::cmp::Reverse(r.priority), r.id));
         queued.into_iter()
     }
 
@@ -199,6 +217,25 @@ mod tests {
             .unwrap()
             .set_state(MissionState::Done);
         assert_eq!(book.next_queued(), Some(MissionId(4)));
+    }
+
+    #[test]
+    fn a_held_mission_goes_on_before_the_urgent_ones() {
+        let mut book = MissionBook::default();
+        book.push(record(1, Priority::Urgent));
+        let mut held = record(2, Priority::Normal);
+        held.held = Some(HeldAt {
+            step: 2,
+            reason: "paused".into(),
+        });
+        book.push(held);
+        assert_eq!(book.next_queued(), Some(MissionId(2)));
+        book.get_mut(MissionId(2)).unwrap().set_state(MissionState::Active {
+            step: 2,
+            description: "drive to bedside".into(),
+        });
+        assert_eq!(book.get(MissionId(2)).unwrap().held, None);
+        assert_eq!(book.next_queued(), Some(MissionId(1)));
     }
 
     #[test]

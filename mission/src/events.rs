@@ -44,6 +44,9 @@ pub enum MissionEvent {
         drive: OffTargetDrive,
     },
     Finished(MissionRecord),
+    /// A stop took the active mission off the robot: it is queued again at the head of the
+    /// queue (`held` says at which step and why) and goes on once the missions may move.
+    Held(MissionRecord),
     Paused {
         reason: String,
     },
@@ -59,47 +62,4 @@ pub enum MissionEvent {
 pub enum QueueState {
     Running,
     Paused { reason: String },
-}
-
-/// Why the queue is paused. Several can hold at once; each is lifted its own way.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum PauseCause {
-    /// A mission failed: lifted by a resume (kept across a restart).
-    Failure,
-    /// Someone asked for the pause: lifted by a resume (kept across a restart).
-    Operator,
-    /// The runtime restarted on a database on which the robot had moved: lifted by a pose
-    /// confirmation or a successful home fix, and by nothing else.
-    PositionUnknown,
-    /// The robot is lost or the joystick has control: lifted when the mode is autonomous again.
-    Mode,
-}
-
-/// One reason the queue is paused.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
-pub struct Pause {
-    pub cause: PauseCause,
-    pub reason: String,
-}
-
-/// Whether the robot's pose is known.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum PositionState {
-    /// Not trusted: after a restart on which the robot had moved, or when it is lost.
-    Unknown,
-    /// Taken as given: someone confirmed it, or a fresh database starts at the home pose.
-    Confirmed,
-    /// Measured: a home re-localisation fixed it.
-    Fixed,
-}
-
-/// Whether the pose is known, since when and by what.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
-pub struct Position {
-    pub state: PositionState,
-    /// Wall-clock milliseconds since the Unix epoch.
-    pub since_ms: u64,
-    pub by: String,
 }

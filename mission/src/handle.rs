@@ -2,7 +2,7 @@
 //! each answered on its own oneshot, and the queue's state and events to watch.
 
 use crate::book::MissionRecord;
-use crate::events::{MissionEvent, Pause, Position, QueueState};
+use crate::events::{MissionEvent, QueueState};
 use crate::mission::{Confirmation, Mission, MissionError, MissionId, Priority};
 use crate::queue::Restored;
 use bedside_runtime::pose::Pose;
@@ -36,9 +36,7 @@ pub(crate) enum Request {
     Get(MissionId, Reply<MissionRecord>),
     Cancel(MissionId, Reply<MissionRecord>),
     Confirm(MissionId, Option<Confirmation>, Reply<Confirmation>),
-    Pause(String, Reply<()>),
-    Resume(Reply<()>),
-    ConfirmPose(Option<Pose>, Reply<Pose>),
+    ConfirmPose(Option<Pose>, String, Reply<Pose>),
     ClearFinished(Reply<Vec<MissionId>>),
 }
 
@@ -48,9 +46,6 @@ pub struct MissionHandle {
     pub(crate) events: broadcast::Sender<MissionEvent>,
     pub(crate) state: watch::Receiver<QueueState>,
     pub(crate) idle: watch::Receiver<bool>,
-    pub(crate) pauses: watch::Receiver<Vec<Pause>>,
-    pub(crate) position: watch::Receiver<Position>,
-    pub(crate) stored_fault: watch::Receiver<Option<String>>,
     pub(crate) restored: Arc<Restored>,
 }
 
@@ -121,24 +116,16 @@ impl MissionHandle {
         self.ask(|tx| Request::Confirm(id, what, tx)).await
     }
 
-    /// Pauses the queue with `reason` (an operator's pause: on disk when this returns, so it
-    /// holds across a restart until resumed).
-    pub async fn pause(&self, reason: impl Into<String>) -> Result<(), MissionError> {
-        let reason = reason.into();
-        self.ask(|tx| Request::Pause(reason, tx)).await
-    }
-
-    /// Resumes the queue (lifting an operator's or a failure's pause, here and in the store);
-    /// refused while the position is unknown after a restart or the mode holds the missions.
-    pub async fn resume(&self) -> Result<(), MissionError> {
-        self.ask(Request::Resume).await
-    }
-
-    /// Confirms where the robot is (`None`: where odometry says) as an absolute fix, and lifts
-    /// the pause a restart left — only that one: a stored operator's or failure's pause stays
-    /// until resumed. Refused while a mission is active.
-    pub async fn confirm_pose(&self, pose: Option<Pose>) -> Result<Pose, MissionError> {
-        self.ask(|tx| Request::ConfirmPose(pose, tx)).await
+    /// Confirms where the robot is (`None`: where odometry says) as an absolute fix; `by` says
+    /// who. The pose is trusted from then on, and nothing moves until a person resumes. Refused
+    /// while a mission is active.
+    pub async fn confirm_pose(
+        &self,
+        pose: Option<Pose>,
+        by: impl Into<String>,
+    ) -> Result<Pose, MissionError> {
+        let by = by.into();
+        self.ask(|tx| Request::ConfirmPose(pose, by, tx)).await
     }
 
     /// Forgets finished missions (done, failed, cancelled, interrupted); returns their ids.
@@ -152,22 +139,6 @@ impl MissionHandle {
 
     pub fn subscribe_state(&self) -> watch::Receiver<QueueState> {
         self.state.clone()
-    }
-
-    /// Every reason the queue is paused now, most pressing first (empty: running).
-    pub fn pauses(&self) -> Vec<Pause> {
-        self.pauses.borrow().clone()
-    }
-
-    /// Whether the pose is known, since when and by what.
-    pub fn position(&self) -> Position {
-        self.position.borrow().clone()
-    }
-
-    /// The latched fault as the store keeps it (`None`: none stored). An API that latches or
-    /// resets a fault waits for this to follow, so its answer means the change is on disk.
-    pub fn subscribe_stored_fault(&self) -> watch::Receiver<Option<String>> {
-        self.stored_fault.clone()
     }
 
     /// What the store held at start.

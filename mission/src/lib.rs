@@ -5,7 +5,8 @@
 //! * [`policy`]: when the queue sends the robot home by itself;
 //! * [`book`]: the missions known and which runs next (urgent first);
 //! * [`store`]: SQLite storage, so the queue and the safety state survive a crash or a power cut;
-//! * [`safety`]: the latched fault as the store keeps it;
+//! * [`stop_file`]: the stops that survive a restart, in a file that can be written on a full
+//!   disk; [`safety`]: the stops an older store kept in its `safety` table;
 //! * [`drive`]: the narrow trait the queue drives through;
 //! * [`queue`]: the actor that runs missions one at a time through the planner and the motion
 //!   actor, and [`MissionHandle`], the one way in (the HTTP API and the CLI use it).
@@ -21,19 +22,20 @@ pub mod routes;
 mod runner;
 pub mod safety;
 pub mod settings;
+pub mod stop_file;
 pub mod store;
 #[cfg(test)]
 mod testing;
 
-pub use book::{MissionRecord, OffTargetDrive};
-pub use drive::Drive;
-pub use events::{MissionEvent, Pause, PauseCause, Position, PositionState, QueueState};
+pub use book::{HeldAt, MissionRecord, OffTargetDrive};
+pub use drive::{Authority, Drive};
+pub use events::{MissionEvent, QueueState};
 pub use handle::MissionHandle;
 pub use handle::Submitted;
 pub use mission::{
     Confirmation, ItemName, Mission, MissionError, MissionId, MissionState, Priority, Target,
 };
-pub use queue::{POSITION_UNKNOWN, QueueConfig, QueueParts, Restored, spawn_mission_queue};
+pub use queue::{QueueConfig, QueueParts, Restored, spawn_mission_queue};
 pub use routes::{RouteMap, RouteSettings, WaypointSettings};
 pub use settings::{ConfirmBy, MissionSettings};
 pub use store::{Held, Hold, MissionStore, StoreError, Stored};

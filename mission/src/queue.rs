@@ -2,49 +2,36 @@
 //!
 //! The actor owns the [`MissionBook`] (what is queued and in which order) and the
 //! [`MissionStore`]; every change goes to the store first and then to the book, and a submit is
-//! answered only once its mission is written. A failed step — a bumper, a fault — fails the
-//! mission and *pauses* the queue: the remaining missions stay queued until someone resumes it,
-//! since a robot that just hit something should not carry on by itself.
+//! answered only once its mission is written.
 //!
-//! **Several pauses at once.** The queue runs only while no [`PauseCause`] holds: a failure's
-//! and an operator's pause (lifted by a resume), the restart's "position unknown" (lifted by a
-//! pose confirmation or a successful home fix), and the mode's (the robot lost or in manual
-//! control). Each is lifted only its own way, and the status lists all that hold.
-//!
-//! **Durable safety state.** The failure's and the operator's pause are written to the store
-//! before they are answered, and so is the watchdog's latch as it changes (an emergency stop with
-//! its reason, any other fault with its text). After a restart the queue starts paused with the
-//! stored reasons, and the supervisor latches the stored fault in the watchdog before anything
-//! can move ([`crate::safety::restored_fault`]): the README's "paused until resumed" holds across
-//! a crash.
+//! **Who may move is the motion authority's** ([`bedside_runtime::authority`]). The queue starts
+//! a mission only while the authority lets the missions move, and drives through its permit: a
+//! stop — a pause, an e-stop, a protective stop, a take-over — revokes the plan under way, and the
+//! mission is *held*: queued again at the head of the queue, to go on from the step it was at,
+//! re-planned from where the robot stands, once a person lets the missions move again. A failed
+//! step (no route, off target) fails the mission and pauses the missions through the authority,
+//! so a robot that just failed does not carry on by itself. A store that cannot write is a
+//! protective stop.
 //!
 //! **After a restart.** On a database on which a mission has ever started, the robot may be
-//! anywhere (the odometer starts at `home` in a new process). A mission that was active is marked
-//! interrupted (finished when the runtime was last known alive: see [`HEARTBEAT`]), the queued
-//! ones keep their order, and the queue stays paused — motion is refused — until the pose is
-//! confirmed ([`MissionHandle::confirm_pose`]) or re-localised at home.
-//!
-//! **Lost, or in manual control.** The queue watches the runtime's [`Mode`]: while the robot is
-//! lost or the joystick has control it holds its missions — an active one goes back to the head
-//! of the queue, none starts — and it resumes by itself when the mode is autonomous again (a
-//! re-localisation succeeded, or the joystick gave control back). A home mission whose
-//! re-localisation fails fails, and the robot is lost.
+//! anywhere (the odometer starts at `home` in a new process): the authority starts with the pose
+//! unknown and the missions waiting for a person. A mission that was active is marked
+//! interrupted (finished when the runtime was last known alive: see [`HEARTBEAT`]); the queued
+//! ones keep their order.
 
-use crate::book::{MissionBook, MissionRecord, now_ms};
-use crate::drive::Drive;
-use crate::events::{MissionEvent, Pause, PauseCause, Position, PositionState, QueueState};
+use crate::book::{HeldAt, MissionBook, MissionRecord};
+use crate::drive::{Authority, Drive};
+use crate::events::{MissionEvent, QueueState};
 use crate::handle::{MissionHandle, NewMission, Request, Submitted};
 use crate::mission::{Confirmation, Mission, MissionError, MissionId, MissionState, Priority};
 use crate::policy::{HomePolicy, SinceHome};
 use crate::routes::{RouteMap, RouteSettings};
 use crate::runner::{RunFailure, RunOutcome, StepRunner};
-use crate::safety::stored_latch;
 use crate::settings::ConfirmBy;
-use crate::store::{AsyncStore, Held, Hold, MissionStore, Stored};
-use bedside_runtime::actors::Safety;
+use crate::store::{AsyncStore, MissionStore, Stored};
+use bedside_runtime::actors::authority::AuthorityView;
 use bedside_runtime::actors::odometer::{OdometerHandle, PoseEstimate};
 use bedside_runtime::actors::relocaliser::{FixEvent, RelocaliserHandle};
-use bedside_runtime::mode::Mode;
 use bedside_runtime::pose::{Pose, wrap_angle};
 use bedside_runtime::settings::{Places, RoomBounds};
 use std::future::Future;
@@ -53,9 +40,6 @@ use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::{broadcast, mpsc, watch};
 use tokio::task::JoinHandle;
-
-/// The pause reason after a restart, as the API and the README give it.
-pub const POSITION_UNKNOWN: &str = "position unknown after restart: confirm the pose (POST /pose/confirm) or re-localise at home (POST /home/arrived)";
 
 /// How often the store hears that the runtime is alive while a mission runs. A crash
 /// interrupts the active mission at most this long after the time its record gives; an fsync
@@ -81,16 +65,14 @@ pub struct Restored {
     pub missions: usize,
     /// Missions that were active and are now marked interrupted.
     pub interrupted: Vec<MissionId>,
-    /// The queue is paused until the pose is confirmed.
-    pub position_unknown: bool,
-    /// The safety state kept from before the restart: a latched fault, pauses.
-    pub held: Vec<Held>,
+    /// A mission has started on this database before: the robot may not be where it starts.
+    pub moved: bool,
 }
 
 impl Restored {
     /// A fresh database: nothing was stored and the robot never moved on it.
     pub fn is_fresh(&self) -> bool {
-        self.missions == 0 && !self.position_unknown && self.held.is_empty()
+        self.missions == 0 && !self.moved
     }
 }
 
@@ -112,85 +94,33 @@ enum Wake {
     Stepped,
 }
 
-/// Every reason the queue is paused; it runs only when none holds.
-#[derive(Debug, Clone, Default, PartialEq)]
-struct Pauses {
-    failure: Option<String>,
-    operator: Option<String>,
-    position_unknown: bool,
-    mode: Option<String>,
-}
-
-impl Pauses {
-    /// The pauses that hold, most pressing first (the order of [`PauseCause`]).
-    fn list(&self) -> Vec<Pause> {
-        let pause =
-            |cause, reason: &Option<String>| reason.clone().map(|reason| Pause { cause, reason });
-        [
-            pause(PauseCause::Failure, &self.failure),
-            pause(PauseCause::Operator, &self.operator),
-            pause(
-                PauseCause::PositionUnknown,
-                &self.position_unknown.then(|| POSITION_UNKNOWN.to_string()),
-            ),
-            pause(PauseCause::Mode, &self.mode),
-        ]
-        .into_iter()
-        .flatten()
-        .collect()
-    }
-
-    /// The queue's state: running, or paused with every reason, most pressing first.
-    fn state(&self) -> QueueState {
-        let list = self.list();
-        if list.is_empty() {
-            QueueState::Running
-        } else {
-            QueueState::Paused {
-                reason: list
-                    .iter()
-                    .map(|p| p.reason.as_str())
-                    .collect::<Vec<_>>()
-                    .join("; "),
-            }
-        }
-    }
-}
-
 /// What the queue hears from the rest of the runtime besides motion and odometry.
 pub struct QueueParts {
-    /// The runtime's mode: missions are held while it is lost or manual.
-    pub mode: watch::Receiver<Mode>,
+    /// When the missions may move, and where to report what stops them.
+    pub authority: Arc<dyn Authority>,
     /// Re-localises at the end of a home mission; `None`: a home mission only goes home.
     pub relocaliser: Option<RelocaliserHandle>,
     /// Every re-localisation's outcome (a home mission's, or one asked for with "at home"): a
-    /// success lifts the restart's pause and fixes the position.
+    /// success restarts the home policy's count.
     pub fixes: broadcast::Receiver<FixEvent>,
-    /// The watchdog's latched state, kept in the store as it changes.
-    pub safety: watch::Receiver<Safety>,
 }
 
 /// The queue's watched state, as the handle reads it.
 struct Published {
     state: watch::Sender<QueueState>,
-    pauses: watch::Sender<Vec<Pause>>,
-    position: watch::Sender<Position>,
-    stored_fault: watch::Sender<Option<String>>,
     idle: watch::Sender<bool>,
 }
 
 struct QueueActor {
     config: QueueConfig,
-    mode: watch::Receiver<Mode>,
+    authority: Arc<dyn Authority>,
+    view: watch::Receiver<AuthorityView>,
     relocaliser: Option<RelocaliserHandle>,
     routes: Arc<RouteMap>,
     drive: Arc<dyn Drive>,
     odometer: OdometerHandle,
     events: broadcast::Sender<MissionEvent>,
     published: Published,
-    pauses: Pauses,
-    /// The latch as the store holds it.
-    stored_latch: Option<(Hold, String)>,
     book: MissionBook,
     store: AsyncStore,
     next_id: u64,
@@ -214,65 +144,31 @@ pub fn spawn_mission_queue(
     let restored = Restored {
         missions: book.records().len(),
         interrupted: interrupted.iter().map(|r| r.id).collect(),
-        position_unknown: stored.has_moved,
-        held: stored.held.clone(),
+        moved: stored.has_moved,
     };
-    let reason_of = |hold| {
-        stored
-            .held
-            .iter()
-            .find(|h| h.hold == hold)
-            .map(|h| h.reason.clone())
-    };
-    let pauses = Pauses {
-        failure: reason_of(Hold::FailurePause),
-        operator: reason_of(Hold::OperatorPause),
-        position_unknown: restored.position_unknown,
-        mode: None,
-    };
-    let stored_latch = stored
-        .held
-        .iter()
-        .find(|h| h.hold.is_latch())
-        .map(|h| (h.hold, h.reason.clone()));
-    if let QueueState::Paused { reason } = pauses.state() {
-        tracing::warn!(reason = %bedside_runtime::text::Escaped(&reason), "mission queue paused at start");
+    let QueueParts {
+        authority,
+        relocaliser,
+        fixes,
+    } = parts;
+    let view = authority.subscribe();
+    let state = queue_state(&view.borrow());
+    if let QueueState::Paused { reason } = &state {
+        tracing::warn!(reason = %bedside_runtime::text::Escaped(reason), "mission queue held at start");
     }
-    let position = if restored.position_unknown {
-        Position {
-            state: PositionState::Unknown,
-            since_ms: now_ms(),
-            by: "restart: the robot had moved on this database".into(),
-        }
-    } else {
-        Position {
-            state: PositionState::Confirmed,
-            since_ms: now_ms(),
-            by: "start: a fresh database starts at the start pose".into(),
-        }
-    };
     let (request_tx, requests) = mpsc::channel(16);
     let (events, _) = broadcast::channel(256);
-    let (state_tx, state_rx) = watch::channel(pauses.state());
-    let (pauses_tx, pauses_rx) = watch::channel(pauses.list());
-    let (position_tx, position_rx) = watch::channel(position);
-    let (stored_fault_tx, stored_fault_rx) =
-        watch::channel(stored_latch.as_ref().map(|(_, text)| text.clone()));
+    let (state_tx, state_rx) = watch::channel(state);
     let (idle_tx, idle_rx) = watch::channel(true);
     let routes = Arc::new(RouteMap::new(&config.places, &config.routes));
     let since_home = SinceHome {
         missions: 0,
         odometry_at_home_mm: odometer.estimate().distance_since_fix_mm,
     };
-    let QueueParts {
-        mode,
-        relocaliser,
-        fixes,
-        safety,
-    } = parts;
     let actor = QueueActor {
         config,
-        mode,
+        authority,
+        view,
         relocaliser,
         routes,
         drive,
@@ -280,50 +176,48 @@ pub fn spawn_mission_queue(
         events: events.clone(),
         published: Published {
             state: state_tx,
-            pauses: pauses_tx,
-            position: position_tx,
-            stored_fault: stored_fault_tx,
             idle: idle_tx,
         },
-        pauses,
-        stored_latch,
         book,
         store: AsyncStore::new(store),
         next_id: stored.next_id,
         since_home,
     };
-    let task = tokio::spawn(actor.run(requests, fixes, safety));
+    let task = tokio::spawn(actor.run(requests, fixes));
     Ok((
         MissionHandle {
             requests: request_tx,
             events,
             state: state_rx,
             idle: idle_rx,
-            pauses: pauses_rx,
-            position: position_rx,
-            stored_fault: stored_fault_rx,
             restored: Arc::new(restored),
         },
         task,
     ))
 }
 
+/// The queue's state from the authority's: running while the missions may move.
+fn queue_state(view: &AuthorityView) -> QueueState {
+    match &view.missions_held_by {
+        None => QueueState::Running,
+        Some(reason) => QueueState::Paused {
+            reason: reason.clone(),
+        },
+    }
+}
+
 impl QueueActor {
     /// The actor's loop: starts the next mission whenever it may, and serves whatever wakes it
-    /// — the active mission, a request, the mode, the watchdog's latch, a fix, the heartbeat.
+    /// — the active mission, a request, the authority, a fix, the heartbeat.
     async fn run(
         mut self,
         mut requests: mpsc::Receiver<Request>,
         mut fixes: broadcast::Receiver<FixEvent>,
-        mut safety: watch::Receiver<Safety>,
     ) {
-        let mut mode = self.mode.clone();
+        let mut view = self.view.clone();
         let mut active: Option<Active> = None;
         let mut heartbeat = tokio::time::interval(HEARTBEAT);
         heartbeat.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-        // A fault latched between the watchdog's start and this one's is stored now.
-        let latched = safety.borrow_and_update().clone();
-        self.on_safety(&latched).await;
         let mut fixes_open = true;
         loop {
             if active.is_none() {
@@ -362,19 +256,12 @@ impl QueueActor {
                     Some(request) => self.on_request(request, &mut active).await,
                     None => break,
                 },
-                changed = mode.changed() => {
+                changed = view.changed() => {
                     if changed.is_err() {
                         break;
                     }
-                    let now = mode.borrow_and_update().clone();
-                    self.on_mode(now, &mut active).await;
-                }
-                changed = safety.changed() => {
-                    if changed.is_err() {
-                        break;
-                    }
-                    let now = safety.borrow_and_update().clone();
-                    self.on_safety(&now).await;
+                    let now = view.borrow_and_update().clone();
+                    self.on_authority(&now);
                 }
                 fix = fixes.recv(), if fixes_open => match fix {
                     Ok(fix) => self.on_fix(fix),
@@ -393,6 +280,21 @@ impl QueueActor {
         if active.is_some() {
             let _ = self.drive.halt().await;
         }
+    }
+
+    /// The authority changed: the queue's state follows it (a mission under way ends by itself
+    /// when its plan is revoked, and is held then).
+    fn on_authority(&mut self, view: &AuthorityView) {
+        let now = queue_state(view);
+        let was = self.published.state.borrow().clone();
+        if now == was {
+            return;
+        }
+        self.published.state.send_replace(now.clone());
+        let _ = self.events.send(match now {
+            QueueState::Running => MissionEvent::Resumed,
+            QueueState::Paused { reason } => MissionEvent::Paused { reason },
+        });
     }
 
     async fn on_request(&mut self, request: Request, active: &mut Option<Active>) {
@@ -435,20 +337,14 @@ impl QueueActor {
                     .map(|a| (*a.waiting.borrow(), a.confirmations.clone()));
                 let _ = reply.send(self.confirm(target, id, what).await);
             }
-            Request::Pause(reason, reply) => {
-                let _ = reply.send(self.hold(Hold::OperatorPause, reason).await);
-            }
-            Request::Resume(reply) => {
-                let _ = reply.send(self.resume().await);
-            }
-            Request::ConfirmPose(pose, reply) => {
+            Request::ConfirmPose(pose, by, reply) => {
                 let busy = active.as_ref().map(|a| a.id);
                 let answer = if let Some(busy) = busy {
                     Err(MissionError::PositionUnknown(format!(
                         "mission {busy} is active: the pose can be confirmed only at rest"
                     )))
                 } else {
-                    self.confirm_pose(pose).await
+                    self.confirm_pose(pose, by).await
                 };
                 let _ = reply.send(answer);
             }
@@ -546,7 +442,7 @@ impl QueueActor {
         }
     }
 
-    async fn confirm_pose(&mut self, pose: Option<Pose>) -> Result<Pose, MissionError> {
+    async fn confirm_pose(&mut self, pose: Option<Pose>, by: String) -> Result<Pose, MissionError> {
         if let Some(pose) = &pose {
             self.config
                 .bounds
@@ -569,187 +465,41 @@ impl QueueActor {
                 && wrap_angle(e.pose.heading_rad - pose.heading_rad).abs() < 1e-9
         };
         let applied =
-            tokio::time::timeout(Duration::from_secs(1), estimate.wait_for(|e| fixed(e))).await;
-        if !matches!(applied, Ok(Ok(_))) {
+            tokio::time::timeout(Duration::from_secs(1), estimate.wait_for(|e| fixed(e)))
+                .await
+                .is_ok_and(|r| r.is_ok());
+        if !applied {
             return Err(MissionError::Stopped);
         }
         self.since_home.odometry_at_home_mm = 0.0;
         tracing::info!(%pose, "pose confirmed");
+        // The pose is trusted from now on; nothing moves until a person resumes.
+        self.authority
+            .pose_confirmed(by)
+            .await
+            .map_err(|e| MissionError::PositionUnknown(e.to_string()))?;
         let _ = self.events.send(MissionEvent::PoseConfirmed { pose });
-        self.set_position(PositionState::Confirmed, format!("confirmed as {pose}"));
-        self.lift(|p| p.position_unknown = false);
         Ok(pose)
     }
 
-    /// A re-localisation's outcome: a fix lifts the restart's pause (and only that one).
+    /// A re-localisation's outcome: a fix restarts the home policy's count.
     fn on_fix(&mut self, fix: FixEvent) {
-        match fix {
-            FixEvent::Started => {}
-            FixEvent::Succeeded(report) => {
-                self.since_home.odometry_at_home_mm = 0.0;
-                self.set_position(
-                    PositionState::Fixed,
-                    format!("home re-localisation: {}", report.after),
-                );
-                self.lift(|p| p.position_unknown = false);
-            }
-            FixEvent::Failed { reason } => {
-                self.set_position(
-                    PositionState::Unknown,
-                    format!("home re-localisation failed: {reason}"),
-                );
-            }
+        if let FixEvent::Succeeded(_) = fix {
+            self.since_home.odometry_at_home_mm = 0.0;
         }
     }
 
-    fn set_position(&mut self, state: PositionState, by: String) {
-        self.published.position.send_replace(Position {
-            state,
-            since_ms: now_ms(),
-            by,
-        });
-    }
-
-    /// Stores the latch as the watchdog now has it, if it differs from what the store holds.
-    async fn on_safety(&mut self, safety: &Safety) {
-        let wanted = safety.fault().map(stored_latch);
-        if wanted == self.stored_latch {
-            return;
-        }
-        let write = wanted.clone();
-        let written = self
-            .store
-            .run(move |s| match write {
-                Some((hold, reason)) => s.hold(&Held {
-                    hold,
-                    reason,
-                    since_ms: now_ms(),
-                }),
-                None => s.release(&[Hold::EmergencyStop, Hold::Fault]),
-            })
-            .await;
-        match written {
-            Ok(()) => {
-                self.published
-                    .stored_fault
-                    .send_replace(wanted.as_ref().map(|(_, text)| text.clone()));
-                self.stored_latch = wanted;
-            }
-            Err(e) => {
-                tracing::error!(error = %e, "the latched fault could not be stored");
-                self.pause_for_failure(format!("the mission store failed: {e}"))
-                    .await;
-            }
-        }
-    }
-
-    /// Pauses for `hold` (an operator's or a failure's pause): on disk first, so the pause
-    /// holds across a restart. A store that fails still pauses (the safe side) and says so.
-    async fn hold(&mut self, hold: Hold, reason: String) -> Result<(), MissionError> {
-        let held = Held {
-            hold,
-            reason: reason.clone(),
-            since_ms: now_ms(),
-        };
-        let written = self.store.run(move |s| s.hold(&held)).await;
-        let cause = if hold == Hold::FailurePause {
-            PauseCause::Failure
-        } else {
-            PauseCause::Operator
-        };
-        self.add_pause(cause, reason);
-        written.map_err(MissionError::Storage)
-    }
-
-    async fn pause_for_failure(&mut self, reason: String) {
-        if let Err(e) = self.hold(Hold::FailurePause, reason).await {
-            tracing::error!(error = %e, "the failure's pause could not be stored");
-        }
-    }
-
-    fn add_pause(&mut self, cause: PauseCause, reason: String) {
-        tracing::warn!(reason = %bedside_runtime::text::Escaped(&reason), ?cause, "mission queue paused");
-        let mut pauses = self.pauses.clone();
-        match cause {
-            PauseCause::Failure => pauses.failure = Some(reason.clone()),
-            PauseCause::Operator => pauses.operator = Some(reason.clone()),
-            PauseCause::PositionUnknown => pauses.position_unknown = true,
-            PauseCause::Mode => pauses.mode = Some(reason.clone()),
-        }
-        self.pauses = pauses;
-        self.publish();
-        let _ = self.events.send(MissionEvent::Paused { reason });
-    }
-
-    /// Lifts a pause; the queue runs again if none is left.
-    fn lift(&mut self, change: impl FnOnce(&mut Pauses)) {
-        let was_running = self.published.state.borrow().clone() == QueueState::Running;
-        change(&mut self.pauses);
-        self.publish();
-        let running = *self.published.state.borrow() == QueueState::Running;
-        if running && !was_running {
-            let _ = self.events.send(MissionEvent::Resumed);
-        }
-    }
-
-    fn publish(&mut self) {
-        self.published.state.send_if_modified(|state| {
-            let now = self.pauses.state();
-            std::mem::replace(state, now.clone()) != now
-        });
-        self.published.pauses.send_if_modified(|pauses| {
-            let now = self.pauses.list();
-            std::mem::replace(pauses, now.clone()) != now
-        });
-    }
-
-    /// A resume: lifts the operator's and the failure's pause, here and in the store; refused
-    /// while the position is unknown or the mode holds the missions (each has its own way out).
-    async fn resume(&mut self) -> Result<(), MissionError> {
-        if self.pauses.position_unknown {
-            return Err(MissionError::PositionUnknown(POSITION_UNKNOWN.into()));
-        }
-        let mode = self.mode.borrow().clone();
-        if mode.holds_missions() {
-            return Err(MissionError::PositionUnknown(held_by(&mode)));
-        }
-        self.store
-            .run(|s| s.release(&[Hold::OperatorPause, Hold::FailurePause]))
-            .await?;
-        self.lift(|p| {
-            p.operator = None;
-            p.failure = None;
-        });
-        Ok(())
-    }
-
-    /// Holds the missions while the mode does, and lets them go when it no longer does.
-    async fn on_mode(&mut self, mode: Mode, active: &mut Option<Active>) {
-        if let Some(reason) = lost_reason(&mode) {
-            self.set_position(PositionState::Unknown, format!("lost: {reason}"));
-        }
-        if mode.holds_missions() {
-            if let Some(a) = active.take() {
-                // Dropping the run abandons its plan; the mission goes back to the head of the
-                // queue, to run again from its first step.
-                let id = a.id;
-                drop(a);
-                let _ = self.drive.halt().await;
-                tracing::info!(%id, "active mission held: queued again");
-                self.commit(id, |r| r.set_state(MissionState::Queued)).await;
-            }
-            if self.pauses.mode.is_none() {
-                self.add_pause(PauseCause::Mode, held_by(&mode));
-            }
-        } else if mode == Mode::Autonomous && self.pauses.mode.is_some() {
-            self.lift(|p| p.mode = None);
+    /// The store could not write: the robot stops (a protective stop), and the change is kept in
+    /// memory (what happened did happen).
+    async fn store_failed(&mut self, e: &crate::store::StoreError) {
+        tracing::error!(error = %e, "mission store write failed");
+        if let Err(stop) = self.authority.store_failed(e.to_string()).await {
+            tracing::error!(error = %stop, "the store's protective stop was not carried out");
         }
     }
 
     async fn start_next(&mut self) -> Option<Active> {
-        if *self.published.state.borrow() != QueueState::Running
-            || !self.mode.borrow().allows_missions()
-        {
+        if !self.view.borrow().missions_may_move() {
             return None;
         }
         let mut id = self.book.next_queued()?;
@@ -770,6 +520,7 @@ impl QueueActor {
             }
         }
         let record = self.book.get(id)?.clone();
+        let from = record.held.as_ref().map_or(0, |h| h.step);
         let steps = match record.mission.steps(&self.config.places) {
             Ok(steps) => steps,
             Err(e) => {
@@ -778,11 +529,11 @@ impl QueueActor {
                 return None;
             }
         };
-        tracing::info!(%id, mission = %record.mission, "mission start");
+        tracing::info!(%id, mission = %record.mission, from, "mission start");
         let first = MissionState::Active {
-            step: 0,
+            step: from,
             description: steps
-                .first()
+                .get(from)
                 .map(crate::mission::MissionStep::describe)
                 .unwrap_or_default(),
         };
@@ -806,7 +557,7 @@ impl QueueActor {
         };
         Some(Active {
             id,
-            run: Box::pin(runner.run(steps)),
+            run: Box::pin(runner.run(steps, from)),
             progress,
             waiting,
             confirmations: confirm_tx,
@@ -834,15 +585,23 @@ impl QueueActor {
                 }
                 MissionState::Done
             }
+            Err(RunFailure::Held { step, reason }) => {
+                // Back to the head of the queue, to go on from this step.
+                tracing::info!(%id, step, %reason, "mission held");
+                self.commit(id, |r| {
+                    r.set_state(MissionState::Queued);
+                    r.held = Some(HeldAt { step, reason });
+                })
+                .await;
+                if let Some(record) = self.book.get(id) {
+                    let _ = self.events.send(MissionEvent::Held(record.clone()));
+                }
+                return;
+            }
             Err(RunFailure::Lost(reason)) => {
+                // The authority has heard the fix fail: the robot is lost, the missions wait.
                 self.record_end(id, None);
                 self.since_home.missions += 1;
-                self.add_pause(
-                    PauseCause::Mode,
-                    format!(
-                        "mission {id}: lost ({reason}): steer the robot home and say it is at home"
-                    ),
-                );
                 MissionState::Failed {
                     reason: format!("lost: {reason}"),
                 }
@@ -854,8 +613,10 @@ impl QueueActor {
             Err(RunFailure::Failed(reason)) => {
                 self.record_end(id, None);
                 self.since_home.missions += 1;
-                self.pause_for_failure(format!("mission {id} failed: {reason}"))
-                    .await;
+                let pause = format!("mission {id} failed: {reason}");
+                if let Err(e) = self.authority.mission_failed(pause).await {
+                    tracing::error!(error = %e, "the failure's pause was not carried out");
+                }
                 MissionState::Failed { reason }
             }
         };
@@ -882,36 +643,11 @@ impl QueueActor {
         let record = record.clone();
         let stored = record.clone();
         if let Err(e) = self.store.run(move |s| s.update(&stored)).await {
-            tracing::error!(error = %e, "mission store write failed");
-            self.pause_for_failure(format!("the mission store failed: {e}"))
-                .await;
+            self.store_failed(&e).await;
         }
         if record.state.is_finished() {
             tracing::info!(%id, state = ?record.state, "mission finished");
             let _ = self.events.send(MissionEvent::Finished(record));
         }
-    }
-}
-
-/// Why the mode holds the missions, as the pause reason.
-fn held_by(mode: &Mode) -> String {
-    match mode {
-        Mode::Lost { reason } => format!(
-            "the robot is lost ({reason}): steer it home with the joystick and say it is at home"
-        ),
-        Mode::Manual { .. } => "the joystick has control".to_string(),
-        Mode::Autonomous => "the missions have control".to_string(),
-        Mode::Relocalising => "re-localising at home".to_string(),
-        Mode::StoppedOnFault { fault, .. } => format!("stopped on a fault: {fault}"),
-    }
-}
-
-/// Why the pose is not trusted in this mode, if it is not.
-fn lost_reason(mode: &Mode) -> Option<String> {
-    match mode {
-        Mode::Lost { reason } => Some(reason.clone()),
-        Mode::Manual { lost: true } => Some("taken over by the joystick while lost".into()),
-        Mode::StoppedOnFault { lost, .. } => lost.clone(),
-        _ => None,
     }
 }

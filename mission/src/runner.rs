@@ -32,6 +32,10 @@ pub(crate) enum RunFailure {
     /// The motors were halted under it — the runtime is shutting down — during this step: the
     /// mission did not fail, it was interrupted.
     Halted { during: String },
+    /// A stop took the motion from it at step `step` (a pause, an e-stop, a protective stop, a
+    /// take-over): the mission did not fail; it goes back to the head of the queue and on from
+    /// that step once the missions may move again.
+    Held { step: usize, reason: String },
     /// Re-localisation failed: the robot is lost.
     Lost(FixError),
 }
@@ -64,11 +68,27 @@ pub(crate) struct StepRunner {
     pub confirmations: mpsc::Receiver<Confirmation>,
 }
 
+/// Whether a motion error is a stop (the mission is held, not failed), and why.
+fn stopped_by(error: &MotionError) -> Option<String> {
+    match error {
+        MotionError::Revoked(why) | MotionError::NotPermitted(why) => Some(why.clone()),
+        MotionError::Fault(fault) | MotionError::Faulted(fault) => {
+            Some(format!("protective stop: {fault}"))
+        }
+        _ => None,
+    }
+}
+
 impl StepRunner {
-    pub async fn run(mut self, steps: Vec<MissionStep>) -> Result<RunOutcome, RunFailure> {
+    /// Runs `steps` from step `from` on (a held mission goes on where the stop took it).
+    pub async fn run(
+        mut self,
+        steps: Vec<MissionStep>,
+        from: usize,
+    ) -> Result<RunOutcome, RunFailure> {
         let mut commanded = None;
         let mut off_target = Vec::new();
-        for (index, step) in steps.into_iter().enumerate() {
+        for (index, step) in steps.into_iter().enumerate().skip(from) {
             let description = step.describe();
             self.progress.send_replace(MissionState::Active {
                 step: index,
@@ -96,7 +116,13 @@ impl StepRunner {
                         MotionError::Halted => RunFailure::Halted {
                             during: format!("drive to {label}"),
                         },
-                        e => RunFailure::Failed(format!("drive to {label}: {e}")),
+                        e => match stopped_by(&e) {
+                            Some(reason) => RunFailure::Held {
+                                step: index,
+                                reason,
+                            },
+                            None => RunFailure::Failed(format!("drive to {label}: {e}")),
+                        },
                     })?;
                     commanded = Some(to);
                     if let Some(arrival) = outcome.arrival
@@ -122,7 +148,13 @@ impl StepRunner {
                         relocaliser
                             .relocalise(Prior::Odometry)
                             .await
-                            .map_err(RunFailure::Lost)?;
+                            .map_err(|e| match e {
+                                FixError::Interrupted(reason) => RunFailure::Held {
+                                    step: index,
+                                    reason,
+                                },
+                                e => RunFailure::Lost(e),
+                            })?;
                     }
                 }
             }

@@ -1,31 +1,24 @@
-//! The latched fault as the mission store keeps it, and back: an emergency stop keeps its
-//! reason, any other fault its text, so the restored fault reads as it did before the restart.
+//! The stops an older mission database kept in its `safety` table (schema 2), as the motion
+//! authority holds them now. Read once, when a database that has them first meets a stops file
+//! ([`crate::stop_file`]): the stops move there and the rows are cleared.
 
 use crate::store::{Held, Hold};
-use bedside_runtime::actors::Fault;
+use bedside_runtime::authority::{DurableStops, Latch};
 
-/// How `fault` is stored: which latch, and its text.
-pub fn stored_latch(fault: &Fault) -> (Hold, String) {
-    match fault {
-        Fault::EmergencyStop { reason } => (Hold::EmergencyStop, reason.clone()),
-        // Restored and latched again: the original text, not "… (latched before the restart)"
-        // once more with every restart.
-        Fault::BeforeRestart { text } => (Hold::Fault, text.clone()),
-        other => (Hold::Fault, other.to_string()),
+/// The stops the `safety` rows held: an e-stop, another latched fault (a protective stop), and a
+/// pause (an operator's, or a failure's — both are lifted by a resume now).
+pub fn legacy_stops(held: &[Held]) -> DurableStops {
+    let latch = |h: &Held| Latch {
+        reason: h.reason.clone(),
+        by: "the mission database (before an upgrade)".into(),
+        since_ms: h.since_ms,
+    };
+    let find = |holds: &[Hold]| held.iter().find(|h| holds.contains(&h.hold)).map(latch);
+    DurableStops {
+        estop: find(&[Hold::EmergencyStop]),
+        protective: find(&[Hold::Fault]),
+        pause: find(&[Hold::OperatorPause, Hold::FailurePause]),
     }
-}
-
-/// The fault to latch at start from what the store held (`None`: nothing was latched).
-pub fn restored_fault(held: &[Held]) -> Option<Fault> {
-    held.iter().find_map(|h| match h.hold {
-        Hold::EmergencyStop => Some(Fault::EmergencyStop {
-            reason: h.reason.clone(),
-        }),
-        Hold::Fault => Some(Fault::BeforeRestart {
-            text: h.reason.clone(),
-        }),
-        Hold::OperatorPause | Hold::FailurePause => None,
-    })
 }
 
 #[cfg(test)]
@@ -33,31 +26,20 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_latch_reads_the_same_after_any_number_of_restarts() {
-        let estop = Fault::EmergencyStop {
-            reason: "nurse".into(),
-        };
-        let stale = Fault::StaleSamples { age_ms: 151 };
-        for fault in [estop.clone(), stale] {
-            let (hold, text) = stored_latch(&fault);
-            let held = [Held {
-                hold,
-                reason: text.clone(),
-                since_ms: 0,
-            }];
-            let restored = restored_fault(&held).unwrap();
-            assert_eq!(stored_latch(&restored), (hold, text));
-        }
-        let (hold, _) = stored_latch(&estop);
-        let held = [Held {
+    fn every_stored_hold_becomes_the_stop_that_holds_the_same_way() {
+        let held = |hold, reason: &str| Held {
             hold,
-            reason: "nurse".into(),
-            since_ms: 0,
-        }];
-        assert_eq!(
-            restored_fault(&held),
-            Some(estop),
-            "an e-stop stays an e-stop"
-        );
+            reason: reason.into(),
+            since_ms: 5,
+        };
+        let stops = legacy_stops(&[
+            held(Hold::EmergencyStop, "nurse"),
+            held(Hold::Fault, "bumper closed"),
+            held(Hold::FailurePause, "mission 3 failed"),
+        ]);
+        assert_eq!(stops.estop.unwrap().reason, "nurse");
+        assert_eq!(stops.protective.unwrap().reason, "bumper closed");
+        assert_eq!(stops.pause.unwrap().reason, "mission 3 failed");
+        assert!(legacy_stops(&[]).is_empty());
     }
 }

@@ -1,34 +1,32 @@
 //! The mission queue actor on its own, on tokio's paused clock: a channel-backed fake of the
 //! motion it drives through ([`Drive`]), the real odometer fed by a samples channel nobody
-//! writes to, and the mode, safety and fix channels the supervisor would wire — the test holds
-//! their senders. Each test drives the queue through its handle and checks what it told the
-//! fake, what it answered, and what it left in the store.
+//! writes to, and the real motion authority's machine behind a small fake of its actor
+//! ([`Authority`]) — the test applies events to it as the interfaces would. Each test drives the
+//! queue through its handle and checks what it told the fake, what it answered, and what it left
+//! in the store.
 
 use bedside_mission::policy::HomePolicy;
-use bedside_mission::safety::restored_fault;
-use bedside_mission::store::Hold;
 use bedside_mission::{
-    ConfirmBy, Drive, Mission, MissionHandle, MissionId, MissionState, MissionStore, PauseCause,
-    PositionState, Priority, QueueConfig, QueueParts, QueueState, Submitted, Target,
-    spawn_mission_queue,
+    Authority, ConfirmBy, Drive, Mission, MissionHandle, MissionId, MissionState, MissionStore,
+    Priority, QueueConfig, QueueParts, QueueState, Submitted, Target, spawn_mission_queue,
 };
+use bedside_runtime::actors::Fault;
+use bedside_runtime::actors::authority::{AuthorityError, AuthorityView};
 use bedside_runtime::actors::motion::{MotionError, MotionEvent};
 use bedside_runtime::actors::navigator::DriveOutcome;
 use bedside_runtime::actors::odometer::spawn_odometer;
-use bedside_runtime::actors::relocaliser::{FixEvent, FixReport};
-use bedside_runtime::actors::{Fault, Safety};
 use bedside_runtime::arrival::OffTarget;
+use bedside_runtime::authority::{DurableStops, Event, MotionAuthority, Restart};
 use bedside_runtime::geometry::Geometry;
-use bedside_runtime::mode::Mode;
 use bedside_runtime::planner::Goal;
 use bedside_runtime::pose::Pose;
 use bedside_runtime::settings::{PlaceSettings, Places, RoomBounds, RoomSettings};
 use std::path::Path;
 use std::sync::Arc;
 use std::time::Duration;
+use std::sync::Mutex;
 use tokio::sync::{broadcast, mpsc, oneshot, watch};
 use tokio::task::JoinHandle;
-use tokio::time::Instant;
 
 /// What the queue asked of the motion.
 #[derive(Debug)]
@@ -72,6 +70,72 @@ impl Drive for FakeDrive {
     }
 }
 
+/// The real authority machine, published as its actor would publish it.
+struct FakeAuthority {
+    machine: Mutex<MotionAuthority>,
+    view: watch::Sender<AuthorityView>,
+}
+
+impl FakeAuthority {
+    fn new(machine: MotionAuthority) -> Arc<Self> {
+        let view = watch::channel(AuthorityView::of(&machine)).0;
+        Arc::new(FakeAuthority {
+            machine: Mutex::new(machine),
+            view,
+        })
+    }
+
+    fn on(&self, event: Event) -> Result<(), AuthorityError> {
+        let mut machine = self.machine.lock().unwrap();
+        let result = machine.on(event, 0).map(|_| ());
+        self.view.send_replace(AuthorityView::of(&machine));
+        result.map_err(AuthorityError::Refused)
+    }
+
+    fn pause(&self, reason: &str) {
+        self.on(Event::Pause {
+            reason: reason.into(),
+            by: "a test".into(),
+        })
+        .unwrap();
+    }
+
+    fn resume(&self) -> Result<(), AuthorityError> {
+        self.on(Event::Resume {
+            by: "a test".into(),
+            protective_clear: Ok(()),
+        })
+    }
+
+    fn view(&self) -> AuthorityView {
+        self.view.borrow().clone()
+    }
+}
+
+#[async_trait::async_trait]
+impl Authority for FakeAuthority {
+    fn subscribe(&self) -> watch::Receiver<AuthorityView> {
+        self.view.subscribe()
+    }
+
+    async fn mission_failed(&self, reason: String) -> Result<(), AuthorityError> {
+        self.on(Event::MissionFailed { reason })
+    }
+
+    async fn store_failed(&self, error: String) -> Result<(), AuthorityError> {
+        self.on(Event::Protective {
+            reason: error,
+            by: "the mission queue".into(),
+            style: bedside_runtime::authority::StopStyle::Controlled,
+            contact: None,
+        })
+    }
+
+    async fn pose_confirmed(&self, by: String) -> Result<(), AuthorityError> {
+        self.on(Event::PoseConfirmed { by })
+    }
+}
+
 fn arrived() -> Result<DriveOutcome, MotionError> {
     Ok(DriveOutcome {
         plans: Vec::new(),
@@ -112,22 +176,22 @@ struct Rig {
     missions: MissionHandle,
     task: JoinHandle<()>,
     calls: mpsc::UnboundedReceiver<Call>,
-    mode: watch::Sender<Mode>,
-    safety: watch::Sender<Safety>,
-    fixes: broadcast::Sender<FixEvent>,
+    authority: Arc<FakeAuthority>,
+    _fixes: broadcast::Sender<bedside_runtime::actors::relocaliser::FixEvent>,
     _samples: watch::Sender<Option<bedside_runtime::actors::Sample>>,
 }
 
 impl Rig {
+    /// Starts the queue on `store`, with the authority restored as the supervisor restores it
+    /// (a store with history waits for a person; one on which the robot moved, for the pose).
     fn start(store: MissionStore) -> Rig {
-        Self::start_with(store, None)
-    }
-
-    /// Starts the queue on `store`; `latched`: the fault the watchdog starts with (the
-    /// supervisor passes what the store held).
-    fn start_with(store: MissionStore, latched: Option<Fault>) -> Rig {
         let stored = store.load().unwrap();
-        let latched = latched.or_else(|| restored_fault(&stored.held));
+        let restart = Restart {
+            history: !stored.records.is_empty() || stored.has_moved,
+            moved: stored.has_moved,
+        };
+        let authority =
+            FakeAuthority::new(MotionAuthority::restored(DurableStops::default(), &restart));
         let (samples, samples_rx) = watch::channel(None);
         let (odometer, _) =
             spawn_odometer(Geometry::PAPER, Pose::new(500.0, 500.0, 0.0), samples_rx);
@@ -136,15 +200,6 @@ impl Rig {
             calls: calls_tx,
             segments: broadcast::channel(8).0,
         });
-        let (mode, mode_rx) = watch::channel(Mode::Autonomous);
-        let initial = match latched {
-            Some(fault) => Safety::Faulted {
-                fault,
-                since: Instant::now(),
-            },
-            None => Safety::Clear,
-        };
-        let (safety, safety_rx) = watch::channel(initial);
         let (fixes, fixes_rx) = broadcast::channel(8);
         let config = QueueConfig {
             places: places(),
@@ -166,10 +221,9 @@ impl Rig {
             },
         };
         let parts = QueueParts {
-            mode: mode_rx,
+            authority: authority.clone(),
             relocaliser: None,
             fixes: fixes_rx,
-            safety: safety_rx,
         };
         let (missions, task) =
             spawn_mission_queue(config, store, stored, drive, odometer, parts).unwrap();
@@ -177,9 +231,8 @@ impl Rig {
             missions,
             task,
             calls,
-            mode,
-            safety,
-            fixes,
+            authority,
+            _fixes: fixes,
             _samples: samples,
         }
     }
@@ -334,42 +387,128 @@ async fn cancelling_the_active_mission_stops_the_robot() {
 #[tokio::test(start_paused = true)]
 async fn a_paused_queue_starts_nothing_until_resumed() {
     let mut rig = Rig::start(MissionStore::in_memory().unwrap());
-    rig.missions.pause("patient asleep").await.unwrap();
+    rig.authority.pause("patient asleep");
     let id = rig.missions.submit(go_to("fridge")).await.unwrap();
     assert!(rig.stays_still().await, "nothing moves while paused");
     assert_eq!(rig.state_of(id).await, MissionState::Queued);
-    let pauses = rig.missions.pauses();
-    assert_eq!(pauses.len(), 1);
-    assert_eq!(
-        (pauses[0].cause, pauses[0].reason.as_str()),
-        (PauseCause::Operator, "patient asleep")
+    assert!(
+        matches!(rig.missions.state(), QueueState::Paused { reason } if reason.contains("patient asleep"))
     );
-    rig.missions.resume().await.unwrap();
+    rig.authority.resume().unwrap();
     rig.next_drive().await;
-    assert!(rig.missions.pauses().is_empty());
+    assert_eq!(rig.missions.state(), QueueState::Running);
 }
 
+/// A drive that fails for itself (not a stop) fails the mission and pauses the missions
+/// through the authority, until a person resumes.
 #[tokio::test(start_paused = true)]
 async fn a_failed_drive_fails_the_mission_and_pauses_the_queue() {
     let mut rig = Rig::start(MissionStore::in_memory().unwrap());
     let first = rig.missions.submit(go_to("fridge")).await.unwrap();
     let second = rig.missions.submit(go_to("shelf")).await.unwrap();
     let (_, reply) = rig.next_drive().await;
-    let stale = Fault::StaleSamples { age_ms: 151 };
-    reply.send(Err(MotionError::Fault(stale))).unwrap();
+    let timeout = MotionError::SegmentTimeout {
+        index: 1,
+        limit_ms: 9000,
+    };
+    reply.send(Err(timeout)).unwrap();
     let state = rig
         .wait_state(first, |s| matches!(s, MissionState::Failed { .. }))
         .await;
-    assert!(format!("{state:?}").contains("151 ms"), "{state:?}");
+    assert!(format!("{state:?}").contains("9000 ms"), "{state:?}");
     let QueueState::Paused { reason } = rig.missions.state() else {
         panic!("paused after a failure");
     };
     assert!(reason.contains("mission #1 failed"), "{reason}");
+    assert!(rig.authority.view().pause.is_some(), "a pause, kept across a restart");
     assert!(rig.stays_still().await, "the next mission waits");
     assert_eq!(rig.state_of(second).await, MissionState::Queued);
-    rig.missions.resume().await.unwrap();
+    rig.authority.resume().unwrap();
     let (goals, _) = rig.next_drive().await;
     assert_eq!(end_of(&goals), (2000.0, 2000.0));
+}
+
+/// Issue 25 items 2, 5 and 10: a stop under a drive (a pause, an e-stop, a fault, a take-over)
+/// holds the mission — queued again at the head of the queue, before an urgent one, at the step
+/// it was at — and after a resume it goes on from that step, re-planned from where the robot is.
+#[tokio::test(start_paused = true)]
+async fn a_stop_holds_the_mission_at_its_step_and_a_resume_goes_on_from_there() {
+    let mut rig = Rig::start(MissionStore::in_memory().unwrap());
+    let fetch = Mission::Fetch {
+        item: "water".into(),
+        from: "fridge".into(),
+        to: Some("bedside".into()),
+    };
+    let id = rig.missions.submit(fetch).await.unwrap();
+    let (goals, reply) = rig.next_drive().await;
+    assert_eq!(end_of(&goals), (500.0, 2000.0), "to the fridge");
+    reply.send(arrived()).unwrap();
+    // Loaded (the dwell), then the drive to the bedside, stopped under way.
+    let (goals, reply) = rig.next_drive().await;
+    assert_eq!(end_of(&goals), (2000.0, 500.0), "to the bedside");
+    rig.authority.pause("patient asleep");
+    reply
+        .send(Err(MotionError::Revoked("paused: patient asleep".into())))
+        .unwrap();
+    let urgent = rig
+        .missions
+        .submit_with(go_to("door"), Priority::Urgent)
+        .await
+        .unwrap();
+    let held = rig.missions.get(id).await.unwrap();
+    let held = match held.held {
+        Some(h) => h,
+        None => {
+            rig.wait_state(id, |s| *s == MissionState::Queued).await;
+            rig.missions.get(id).await.unwrap().held.expect("held")
+        }
+    };
+    assert_eq!(held.step, 2, "held at the drive to the bedside");
+    assert!(held.reason.contains("patient asleep"), "{}", held.reason);
+    assert!(rig.stays_still().await, "nothing moves while paused");
+    rig.authority.resume().unwrap();
+    let (goals, reply) = rig.next_drive().await;
+    assert_eq!(
+        end_of(&goals),
+        (2000.0, 500.0),
+        "the same mission goes on to the bedside, before the urgent one"
+    );
+    assert!(matches!(
+        rig.state_of(id).await,
+        MissionState::Active { step: 2, .. }
+    ));
+    reply.send(arrived()).unwrap();
+    rig.wait_state(id, |s| *s == MissionState::Done).await;
+    assert_eq!(rig.state_of(urgent.id).await, MissionState::Active {
+        step: 0,
+        description: "drive to door (2500.0 mm, 500.0 mm, 0.00°)".into()
+    });
+}
+
+/// A fault under a drive is a stop too: held, not failed.
+#[tokio::test(start_paused = true)]
+async fn a_fault_under_a_drive_holds_the_mission() {
+    let mut rig = Rig::start(MissionStore::in_memory().unwrap());
+    let id = rig.missions.submit(go_to("fridge")).await.unwrap();
+    let (_, reply) = rig.next_drive().await;
+    rig.authority
+        .on(Event::Protective {
+            reason: "bumper closed".into(),
+            by: "the watchdog".into(),
+            style: bedside_runtime::authority::StopStyle::Now,
+            contact: None,
+        })
+        .unwrap();
+    let stale = Fault::StaleSamples {
+        age_ms: 260,
+        blind_mm: 52.0,
+        bound_mm: 50.0,
+    };
+    reply.send(Err(MotionError::Fault(stale))).unwrap();
+    rig.wait_state(id, |s| *s == MissionState::Queued).await;
+    let record = rig.missions.get(id).await.unwrap();
+    assert!(record.held.unwrap().reason.contains("260 ms"));
+    assert!(rig.stays_still().await);
 }
 
 /// Runs mission 1 on a file database, so the robot has moved on it, and crashes mid-drive.
@@ -383,12 +522,14 @@ fn moved_then_crashed(path: &Path) -> MissionId {
     })
 }
 
+/// Issue 25 item 4: after a restart nothing moves — not when the pose is confirmed, only when a
+/// person then resumes.
 #[tokio::test(start_paused = true)]
-async fn after_a_restart_the_queue_waits_for_the_pose_and_a_confirmation_lifts_it() {
+async fn after_a_restart_a_confirmed_pose_starts_nothing_until_a_resume() {
     let dir = tempfile::tempdir().unwrap();
     let interrupted = moved_then_crashed(&db(&dir));
     let mut rig = Rig::start(open(&db(&dir)));
-    assert!(rig.missions.restored().position_unknown);
+    assert!(rig.missions.restored().moved);
     assert!(matches!(
         rig.state_of(interrupted).await,
         MissionState::Interrupted { .. }
@@ -398,136 +539,39 @@ async fn after_a_restart_the_queue_waits_for_the_pose_and_a_confirmation_lifts_i
         rig.stays_still().await,
         "nothing moves with the position unknown"
     );
-    assert_eq!(rig.missions.position().state, PositionState::Unknown);
     assert!(
-        rig.missions.resume().await.is_err(),
-        "a resume is not enough"
+        rig.authority.resume().is_err(),
+        "a resume is refused while the position is unknown"
     );
     rig.missions
-        .confirm_pose(Some(Pose::new(500.0, 500.0, 0.0)))
+        .confirm_pose(Some(Pose::new(500.0, 500.0, 0.0)), "a test")
         .await
         .unwrap();
+    assert!(rig.stays_still().await, "the confirmation starts nothing");
+    rig.authority.resume().unwrap();
     rig.next_drive().await;
-    assert_eq!(rig.missions.position().state, PositionState::Confirmed);
 }
 
-/// Issue 14 item 6: a successful home fix is a way out of "position unknown".
+/// The missions wait while the robot is lost: the drive under way is held (the motion stage
+/// revokes it), a fix trusts the pose again but starts nothing, and a resume goes on.
 #[tokio::test(start_paused = true)]
-async fn after_a_restart_a_home_fix_lifts_the_pause() {
-    let dir = tempfile::tempdir().unwrap();
-    moved_then_crashed(&db(&dir));
-    let mut rig = Rig::start(open(&db(&dir)));
-    rig.missions.submit(go_to("shelf")).await.unwrap();
-    assert!(rig.stays_still().await);
-    rig.fixes
-        .send(FixEvent::Succeeded(FixReport {
-            before: Pose::new(500.0, 500.0, 0.0),
-            after: Pose::new(510.0, 495.0, 0.01),
-            observations: 2,
-            max_residual_mm: 3.0,
-        }))
+async fn a_lost_robot_holds_the_active_mission_until_found_and_resumed() {
+    let mut rig = Rig::start(MissionStore::in_memory().unwrap());
+    let id = rig.missions.submit(go_to("fridge")).await.unwrap();
+    let (_, reply) = rig.next_drive().await;
+    rig.authority
+        .on(Event::FixFailed {
+            reason: "ranges disagree".into(),
+        })
         .unwrap();
+    reply
+        .send(Err(MotionError::Revoked("lost: ranges disagree".into())))
+        .unwrap();
+    rig.wait_state(id, |s| *s == MissionState::Queued).await;
+    rig.authority.on(Event::FixSucceeded).unwrap();
+    assert!(rig.stays_still().await, "found, but waiting for a person");
+    rig.authority.resume().unwrap();
     rig.next_drive().await;
-    let position = rig.missions.position();
-    assert_eq!(position.state, PositionState::Fixed);
-    assert!(position.by.contains("re-localisation"), "{position:?}");
-}
-
-/// Issue 14 item 2: an operator's pause and an e-stop survive a crash, and confirming the pose
-/// after it lifts neither.
-#[tokio::test(start_paused = true)]
-async fn a_stored_pause_and_e_stop_survive_a_crash_and_a_pose_confirmation() {
-    let dir = tempfile::tempdir().unwrap();
-    a_life_that_crashes(|| async {
-        let mut rig = Rig::start(open(&db(&dir)));
-        rig.missions.submit(go_to("fridge")).await.unwrap();
-        let (_, reply) = rig.next_drive().await;
-        reply.send(arrived()).unwrap();
-        rig.missions
-            .pause("patient asleep, do not move")
-            .await
-            .unwrap();
-        let mut stored = rig.missions.subscribe_stored_fault();
-        rig.safety.send_replace(Safety::Faulted {
-            fault: Fault::EmergencyStop {
-                reason: "nurse".into(),
-            },
-            since: Instant::now(),
-        });
-        stored.wait_for(|f| f.is_some()).await.unwrap();
-        rig.crash().await;
-    });
-    let stored = open(&db(&dir)).load().unwrap();
-    assert_eq!(
-        restored_fault(&stored.held),
-        Some(Fault::EmergencyStop {
-            reason: "nurse".into()
-        }),
-        "the watchdog is given the e-stop back"
-    );
-    a_life_that_crashes(|| async {
-        let mut rig = Rig::start(open(&db(&dir)));
-        let held: Vec<_> = rig
-            .missions
-            .restored()
-            .held
-            .iter()
-            .map(|h| h.hold)
-            .collect();
-        assert_eq!(held, vec![Hold::EmergencyStop, Hold::OperatorPause]);
-        rig.missions.submit(go_to("shelf")).await.unwrap();
-        rig.missions
-            .confirm_pose(Some(Pose::new(500.0, 500.0, 0.0)))
-            .await
-            .unwrap();
-        assert!(
-            rig.stays_still().await,
-            "the confirmation lifted only the restart's pause"
-        );
-        let causes: Vec<_> = rig.missions.pauses().iter().map(|p| p.cause).collect();
-        assert_eq!(causes, vec![PauseCause::Operator]);
-        assert!(
-            matches!(rig.missions.state(), QueueState::Paused { reason } if reason.contains("patient asleep"))
-        );
-        // The e-stop's reset clears it from the store; the resume lifts the pause.
-        let mut stored_fault = rig.missions.subscribe_stored_fault();
-        assert_eq!(stored_fault.borrow().as_deref(), Some("nurse"));
-        rig.safety.send_replace(Safety::Clear);
-        stored_fault.wait_for(Option::is_none).await.unwrap();
-        rig.missions.resume().await.unwrap();
-        rig.next_drive().await;
-        rig.crash().await;
-    });
-    let stored = open(&db(&dir)).load().unwrap();
-    assert!(stored.held.is_empty(), "{:?}", stored.held);
-}
-
-/// A failure's pause holds "until resumed", across a restart too.
-#[tokio::test(start_paused = true)]
-async fn a_failures_pause_survives_a_crash() {
-    let dir = tempfile::tempdir().unwrap();
-    a_life_that_crashes(|| async {
-        let mut rig = Rig::start(open(&db(&dir)));
-        let id = rig.missions.submit(go_to("fridge")).await.unwrap();
-        let (_, reply) = rig.next_drive().await;
-        reply
-            .send(Err(MotionError::Fault(Fault::StaleSamples { age_ms: 200 })))
-            .unwrap();
-        rig.wait_state(id, |s| matches!(s, MissionState::Failed { .. }))
-            .await;
-        rig.crash().await;
-    });
-    let rig = Rig::start(open(&db(&dir)));
-    let causes: Vec<_> = rig.missions.pauses().iter().map(|p| p.cause).collect();
-    assert_eq!(
-        causes,
-        vec![PauseCause::Failure, PauseCause::PositionUnknown]
-    );
-    assert!(
-        rig.missions.pauses()[0]
-            .reason
-            .contains("mission #1 failed")
-    );
 }
 
 /// Issue 14 item 10: a retried submission with the same key is the first mission, also after a
@@ -538,7 +582,7 @@ async fn a_retried_submission_with_the_same_key_is_one_mission() {
     let key = Some("retry-7".to_string());
     let first = a_life_that_crashes(|| async {
         let rig = Rig::start(open(&db(&dir)));
-        rig.missions.pause("hold").await.unwrap();
+        rig.authority.pause("hold");
         let submit = || {
             rig.missions
                 .submit_idempotent(go_to("fridge"), Priority::Normal, key.clone())
@@ -586,21 +630,4 @@ async fn an_interrupted_mission_ends_when_the_runtime_was_last_alive() {
         "finished {finished}, crashed by {crashed_ms}, restarted at {restart_ms}"
     );
     assert!(finished >= record.started_ms.unwrap());
-}
-
-/// The mode holds missions while the robot is lost, and lets them go when it is found.
-#[tokio::test(start_paused = true)]
-async fn a_lost_robot_holds_the_active_mission_and_resumes_when_found() {
-    let mut rig = Rig::start(MissionStore::in_memory().unwrap());
-    let id = rig.missions.submit(go_to("fridge")).await.unwrap();
-    let (_, reply) = rig.next_drive().await;
-    rig.mode.send_replace(Mode::Lost {
-        reason: "ranges disagree".into(),
-    });
-    assert!(matches!(rig.next_call().await, Call::Halt));
-    assert!(reply.is_closed());
-    rig.wait_state(id, |s| *s == MissionState::Queued).await;
-    assert_eq!(rig.missions.position().state, PositionState::Unknown);
-    rig.mode.send_replace(Mode::Autonomous);
-    rig.next_drive().await;
 }

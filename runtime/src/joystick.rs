@@ -8,17 +8,25 @@
 
 use crate::hal::{DeviceRole, ErrorKind, HalError, HalResult, Joystick, JoystickEvent};
 use crate::manual::StickMapping;
-use crate::mode::ModeEvent;
 use crate::settings::JoystickSettings;
 use async_trait::async_trait;
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
 
-/// What a joystick event asks of the runtime.
+/// What a joystick event asks of the runtime (the motion authority carries it out).
 #[derive(Debug, Clone, PartialEq)]
 pub enum JoystickIntent {
-    Mode(ModeEvent),
-    /// Reset a latched fault.
+    /// The dead-man was pressed: take control and drive.
+    Press,
+    /// The dead-man was released, or the device vanished: stop now.
+    LetGo,
+    /// The stick moved; the setpoint is the wheel speeds it asks for (mm/s).
+    Stick { left_mm_s: f64, right_mm_s: f64 },
+    /// "At home now": re-localise.
+    AtHome,
+    /// Give control back to the missions.
+    GiveBack,
+    /// Reset a latched stop.
     Reset,
 }
 
@@ -59,24 +67,24 @@ impl JoystickMapper {
                     return None;
                 }
                 let speeds = self.mapping.wheel_speeds(self.forward, self.turn);
-                Some(JoystickIntent::Mode(ModeEvent::Stick {
+                Some(JoystickIntent::Stick {
                     left_mm_s: speeds.left,
                     right_mm_s: speeds.right,
-                }))
+                })
             }
             JoystickEvent::Button { button, pressed } if button == s.deadman_button => {
-                Some(JoystickIntent::Mode(if pressed {
-                    ModeEvent::DeadmanPressed
+                Some(if pressed {
+                    JoystickIntent::Press
                 } else {
-                    ModeEvent::DeadmanReleased
-                }))
+                    JoystickIntent::LetGo
+                })
             }
             JoystickEvent::Button { pressed: false, .. } => None,
             JoystickEvent::Button { button, .. } if button == s.at_home_button => {
-                Some(JoystickIntent::Mode(ModeEvent::AtHome))
+                Some(JoystickIntent::AtHome)
             }
             JoystickEvent::Button { button, .. } if button == s.release_button => {
-                Some(JoystickIntent::Mode(ModeEvent::Release))
+                Some(JoystickIntent::GiveBack)
             }
             JoystickEvent::Button { button, .. } if button == s.reset_button => {
                 Some(JoystickIntent::Reset)
@@ -86,7 +94,7 @@ impl JoystickMapper {
             JoystickEvent::Disconnected => {
                 self.forward = 0.0;
                 self.turn = 0.0;
-                Some(JoystickIntent::Mode(ModeEvent::DeadmanReleased))
+                Some(JoystickIntent::LetGo)
             }
         }
     }
@@ -189,16 +197,16 @@ mod tests {
                 axis: 1,
                 value: -1.0
             }),
-            Some(JoystickIntent::Mode(ModeEvent::Stick {
+            Some(JoystickIntent::Stick {
                 left_mm_s: 200.0,
                 right_mm_s: 200.0
-            }))
+            })
         );
         // Stick right (positive) with invert_turn: clockwise, the left wheel faster.
-        let Some(JoystickIntent::Mode(ModeEvent::Stick {
+        let Some(JoystickIntent::Stick {
             left_mm_s,
             right_mm_s,
-        })) = m.on(JoystickEvent::Axis {
+        }) = m.on(JoystickEvent::Axis {
             axis: 0,
             value: 0.5,
         })
@@ -209,21 +217,21 @@ mod tests {
         let press = |button, pressed| JoystickEvent::Button { button, pressed };
         assert_eq!(
             m.on(press(311, true)),
-            Some(JoystickIntent::Mode(ModeEvent::DeadmanPressed))
+            Some(JoystickIntent::Press)
         );
         assert_eq!(
             m.on(press(311, false)),
-            Some(JoystickIntent::Mode(ModeEvent::DeadmanReleased))
+            Some(JoystickIntent::LetGo)
         );
         assert_eq!(
             m.on(press(304, true)),
-            Some(JoystickIntent::Mode(ModeEvent::AtHome))
+            Some(JoystickIntent::AtHome)
         );
         assert_eq!(m.on(press(304, false)), None);
         assert_eq!(m.on(press(307, true)), Some(JoystickIntent::Reset));
         assert_eq!(
             m.on(press(305, true)),
-            Some(JoystickIntent::Mode(ModeEvent::Release))
+            Some(JoystickIntent::GiveBack)
         );
         assert_eq!(m.on(press(999, true)), None);
         assert_eq!(
@@ -235,7 +243,7 @@ mod tests {
         );
         assert_eq!(
             m.on(JoystickEvent::Disconnected),
-            Some(JoystickIntent::Mode(ModeEvent::DeadmanReleased))
+            Some(JoystickIntent::LetGo)
         );
     }
 

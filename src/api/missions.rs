@@ -1,5 +1,5 @@
-//! Mission, queue, pose and safety endpoints: each parses its input, asks the mission queue or
-//! the watchdog, and turns the answer into JSON.
+//! Mission and pose endpoints: each parses its input, asks the mission queue, and turns the
+//! answer into JSON. (The stops, pauses and resumes are `stops.rs`'s.)
 
 use super::ApiState;
 use super::error::{ApiError, Body, OptionalBody};
@@ -8,11 +8,9 @@ use axum::extract::{Path, State};
 use axum::http::{HeaderMap, StatusCode};
 use axum::response::IntoResponse;
 use bedside_mission::{Confirmation, Mission, MissionId, MissionRecord, Priority, Submitted};
-use bedside_runtime::actors::mode_switch::AtHomeError;
 use bedside_runtime::settings::PlaceSettings;
 use serde::Deserialize;
 use serde_json::{Value, json};
-use std::time::Duration;
 
 /// `POST /missions` body.
 #[derive(Debug, Deserialize)]
@@ -27,12 +25,6 @@ pub struct NewMission {
 #[serde(deny_unknown_fields)]
 pub struct ConfirmBody {
     pub what: Option<Confirmation>,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ReasonBody {
-    pub reason: Option<String>,
 }
 
 fn mission_id(raw: &str) -> Result<MissionId, ApiError> {
@@ -161,30 +153,6 @@ pub async fn confirm(
     Ok(Json(json!({ "id": id, "confirmed": what })))
 }
 
-pub async fn pause(
-    State(api): State<ApiState>,
-    OptionalBody(body): OptionalBody<ReasonBody>,
-) -> Result<Json<Value>, ApiError> {
-    let reason = body
-        .and_then(|b| b.reason)
-        .unwrap_or_else(|| "paused by request".into());
-    bedside_runtime::text::check_text(&reason, bedside_runtime::text::MAX_TEXT_CHARS).map_err(
-        |e| {
-            ApiError::new(
-                StatusCode::UNPROCESSABLE_ENTITY,
-                format!("invalid `reason`: it {e}"),
-            )
-        },
-    )?;
-    api.missions.pause(reason).await?;
-    Ok(Json(json!(api.missions.state())))
-}
-
-pub async fn resume(State(api): State<ApiState>) -> Result<Json<Value>, ApiError> {
-    api.missions.resume().await?;
-    Ok(Json(json!(api.missions.state())))
-}
-
 pub async fn clear_finished(State(api): State<ApiState>) -> Result<Json<Value>, ApiError> {
     let cleared = api.missions.clear_finished().await?;
     Ok(Json(json!({ "cleared": cleared })))
@@ -192,6 +160,7 @@ pub async fn clear_finished(State(api): State<ApiState>) -> Result<Json<Value>, 
 
 pub async fn confirm_pose(
     State(api): State<ApiState>,
+    headers: HeaderMap,
     OptionalBody(pose): OptionalBody<PlaceSettings>,
 ) -> Result<Json<Value>, ApiError> {
     if let Some(p) = &pose
@@ -202,108 +171,12 @@ pub async fn confirm_pose(
             "x_mm, y_mm and heading_deg must be finite numbers",
         ));
     }
-    let pose = api.missions.confirm_pose(pose.map(|p| p.pose())).await?;
+    let by = super::stops::requester(&headers);
+    let pose = api
+        .missions
+        .confirm_pose(pose.map(|p| p.pose()), by)
+        .await?;
     Ok(Json(json!({ "pose": super::status::PoseView::from(pose) })))
-}
-
-pub async fn estop(
-    State(api): State<ApiState>,
-    OptionalBody(body): OptionalBody<ReasonBody>,
-) -> Result<Json<Value>, ApiError> {
-    let reason = body
-        .and_then(|b| b.reason)
-        .unwrap_or_else(|| "API request".into());
-    api.watchdog.emergency_stop(reason);
-    // The latch goes through the watchdog's inbox; the stop is in effect once it shows.
-    let mut safety = api.watchdog.subscribe();
-    let latched = tokio::time::timeout(STORE_WAIT, safety.wait_for(|s| s.fault().is_some()))
-        .await
-        .map(|s| s.map(|s| s.fault().cloned()));
-    let fault = match latched {
-        Ok(Ok(fault)) => fault,
-        _ => {
-            return Err(ApiError::new(
-                StatusCode::SERVICE_UNAVAILABLE,
-                "the watchdog did not confirm the emergency stop",
-            ));
-        }
-    };
-    // Answered once the latch is on disk too: it holds across a crash from here on.
-    stored_fault_is(
-        &api,
-        true,
-        "the emergency stop is latched but could not be stored",
-    )
-    .await?;
-    Ok(Json(json!({ "fault": fault })))
-}
-
-/// How long a safety request waits for the watchdog and the store to confirm it (a store write
-/// is an fsync: milliseconds, or a second on a slow card).
-const STORE_WAIT: Duration = Duration::from_secs(2);
-
-/// Waits (bounded) until the store holds a latched fault (`latched`) or none.
-async fn stored_fault_is(api: &ApiState, latched: bool, failed: &str) -> Result<(), ApiError> {
-    let mut stored = api.missions.subscribe_stored_fault();
-    let done = tokio::time::timeout(STORE_WAIT, stored.wait_for(|f| f.is_some() == latched)).await;
-    match done {
-        Ok(Ok(_)) => Ok(()),
-        _ => Err(ApiError::new(StatusCode::SERVICE_UNAVAILABLE, failed)),
-    }
-}
-
-/// How long `POST /home/arrived` waits for the fix: a fix on the defaults takes about a second
-/// (settling, five readings per sensor); this leaves room for a slow one with turns, and stays
-/// under the CLI client's 10 s transport timeout, so `bedside at-home` hears the answer.
-pub const AT_HOME_WAIT: Duration = Duration::from_secs(8);
-
-/// "At home now": the robot re-localises against the home corner, and the answer waits for the
-/// outcome — 200 with the fix, 422 with why it failed (the robot is lost), 504 if it has not
-/// finished within [`AT_HOME_WAIT`] (it goes on; the status shows its outcome), 409 if refused.
-pub async fn at_home(State(api): State<ApiState>) -> Result<Json<Value>, ApiError> {
-    match api.modes.at_home_and_wait(AT_HOME_WAIT).await {
-        Ok(fix) => Ok(Json(json!({
-            "fixed": {
-                "before": super::status::PoseView::from(fix.before),
-                "after": super::status::PoseView::from(fix.after),
-                "observations": fix.observations,
-                "max_residual_mm": fix.max_residual_mm,
-            },
-            "control": api.modes.mode(),
-        }))),
-        Err(e @ AtHomeError::Refused(_)) => Err(ApiError::new(StatusCode::CONFLICT, e.to_string())),
-        Err(e @ AtHomeError::Failed(_)) => Err(ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            e.to_string(),
-        )),
-        Err(e @ AtHomeError::TimedOut(_)) => {
-            Err(ApiError::new(StatusCode::GATEWAY_TIMEOUT, e.to_string()))
-        }
-    }
-}
-
-/// Gives manual control back to the missions (refused while the pose is not trusted).
-pub async fn release_manual(State(api): State<ApiState>) -> Result<Json<Value>, ApiError> {
-    api.modes
-        .release()
-        .await
-        .map_err(|e| ApiError::new(StatusCode::CONFLICT, e.to_string()))?;
-    Ok(Json(json!({ "control": api.modes.mode() })))
-}
-
-pub async fn reset_fault(State(api): State<ApiState>) -> Result<Json<Value>, ApiError> {
-    api.watchdog
-        .reset()
-        .await
-        .map_err(|e| ApiError::new(StatusCode::CONFLICT, e.to_string()))?;
-    // Answered once the store no longer holds it either: a crash now does not bring it back.
-    stored_fault_is(
-        &api,
-        false,
-        "the fault is reset but the store still holds it",
-    )
-    .await?;
-    Ok(Json(json!({ "fault": null })))
 }
 
 #[cfg(test)]

@@ -23,6 +23,7 @@ mod read_body;
 mod serve;
 mod session;
 pub mod status;
+pub mod stops;
 pub mod voice;
 pub mod web;
 
@@ -37,7 +38,7 @@ use axum::response::IntoResponse;
 use axum::routing::{get, post};
 use bedside_mission::MissionHandle;
 use bedside_runtime::WheelPair;
-use bedside_runtime::actors::mode_switch::ModeHandle;
+use bedside_runtime::actors::authority::AuthorityHandle;
 use bedside_runtime::actors::motion::MotionHandle;
 use bedside_runtime::actors::odometer::OdometerHandle;
 use bedside_runtime::actors::watchdog::WatchdogHandle;
@@ -228,7 +229,8 @@ pub struct ApiState {
     pub watchdog: WatchdogHandle,
     pub motion: MotionHandle,
     pub odometer: OdometerHandle,
-    pub modes: ModeHandle,
+    /// Who may move the robot: every stop, pause, resume, reset and the on-screen joystick.
+    pub authority: AuthorityHandle,
     pub speeds: watch::Receiver<WheelPair<f64>>,
     /// The control loop's timing statistics.
     pub timing: LoopMetrics,
@@ -251,7 +253,7 @@ impl ApiState {
             watchdog: robot.watchdog.clone(),
             motion: robot.motion.clone(),
             odometer: robot.odometer.clone(),
-            modes: robot.modes.clone(),
+            authority: robot.authority.clone(),
             speeds: status::track_speeds(robot.sampler.subscribe(), mm_per_pulse),
             timing: robot.sampler.metrics().clone(),
             status_streams: Arc::new(Semaphore::new(ApiSettings::default().max_status_streams)),
@@ -264,7 +266,7 @@ impl ApiState {
     /// With the web app (its pages, `GET /web/config`, the on-screen joystick). Call it on the
     /// robot's runtime: the joystick's lease keeps its timer there.
     pub fn with_web(mut self, config: &crate::BedsideSettings) -> Self {
-        self.web = Some(Arc::new(web::WebApp::new(config, self.modes.clone())));
+        self.web = Some(Arc::new(web::WebApp::new(config)));
         self
     }
 }
@@ -327,15 +329,15 @@ pub fn router(mut state: ApiState, settings: &ApiSettings) -> Router {
         .route("/missions/{id}", get(missions::show))
         .route("/missions/{id}/cancel", post(missions::cancel))
         .route("/missions/{id}/confirm", post(missions::confirm))
-        .route("/queue/pause", post(missions::pause))
-        .route("/queue/resume", post(missions::resume))
+        .route("/queue/pause", post(stops::pause))
+        .route("/queue/resume", post(stops::resume))
         .route("/queue/clear-finished", post(missions::clear_finished))
         .route("/pose/confirm", post(missions::confirm_pose))
-        .route("/estop", post(missions::estop))
+        .route("/estop", post(stops::estop))
         .route("/voice/heard", post(voice::heard))
-        .route("/faults/reset", post(missions::reset_fault))
-        .route("/home/arrived", post(missions::at_home))
-        .route("/manual/release", post(missions::release_manual))
+        .route("/faults/reset", post(stops::reset))
+        .route("/home/arrived", post(stops::at_home))
+        .route("/manual/release", post(stops::give_back))
         .fallback(no_such_endpoint)
         .method_not_allowed_fallback(wrong_method)
         .with_state(state)

@@ -5,13 +5,12 @@ use super::error::ApiError;
 use axum::Json;
 use axum::extract::State;
 use axum::response::sse::{Event, KeepAlive, Sse};
-use bedside_mission::{
-    MissionEvent, MissionRecord, MissionState, POSITION_UNKNOWN, Pause, PauseCause, Position,
-    PositionState, QueueState,
-};
+use bedside_mission::{MissionEvent, MissionRecord, MissionState, QueueState};
 use bedside_runtime::WheelPair;
 use bedside_runtime::actors::Fault;
 use bedside_runtime::actors::Sample;
+use bedside_runtime::actors::authority::AuthorityView;
+use bedside_runtime::authority::{Latch, Lease, Mover, PoseTrust};
 use bedside_runtime::actors::motion::MotionState;
 use bedside_runtime::pose::Pose;
 use bedside_runtime::timing::TimingSnapshot;
@@ -46,7 +45,7 @@ impl From<Pose> for PoseView {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Mode {
-    /// A fault is latched (an emergency stop is one): the motors are stopped until it is reset.
+    /// An e-stop or a protective stop is latched: the motors are stopped until it is reset.
     Faulted,
     /// The pose is not trusted: nothing moves by itself until it is fixed or confirmed.
     Lost,
@@ -87,14 +86,14 @@ pub fn mode(parts: ModeParts) -> Mode {
     }
 }
 
-/// One condition that holds now. Several hold at once — a fault, a lost pose and an operator's
-/// pause, say — and each is listed, so none hides behind another.
+/// One condition that holds now. Several hold at once — a stop, a lost pose and a pause, say —
+/// and each is listed, so none hides behind another.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(tag = "condition", rename_all = "kebab-case")]
 pub enum Condition {
-    /// An emergency stop is latched (reset with `POST /faults/reset`).
-    EStopped { reason: String },
-    /// Another fault is latched (reset with `POST /faults/reset` once its cause is gone).
+    /// An e-stop is latched (reset with `POST /faults/reset`, then resume).
+    EStopped { reason: String, by: String },
+    /// A protective stop is latched (reset once its cause is gone, or resume).
     Faulted { fault: String },
     /// The pose is not trusted.
     Lost { reason: String },
@@ -102,68 +101,115 @@ pub enum Condition {
     Manual,
     /// A home fix is being taken.
     Relocalising,
-    /// The queue is paused, for this reason (each cause has its own way out).
+    /// The missions are held: by a pause (`cause: pause`, lifted by a resume, kept across a
+    /// restart) or waiting for a person after a stop, a take-over or a restart (`cause: waiting`).
     Paused { cause: PauseCause, reason: String },
 }
 
-/// Who has control, as the status tells it: the mode actor's mode, except that "autonomous"
-/// while the queue does not know the position (after a restart) is not what holds — the
-/// missions cannot run until the pose is confirmed or fixed — so it is shown as lost, with the
-/// restart's reason.
-pub fn control(
-    mode: bedside_runtime::mode::Mode,
-    position: &Position,
-) -> bedside_runtime::mode::Mode {
-    use bedside_runtime::mode::Mode as Control;
-    match mode {
-        Control::Autonomous if position.state == PositionState::Unknown => Control::Lost {
-            reason: POSITION_UNKNOWN.to_string(),
-        },
-        other => other,
+/// Why the missions are held, in [`Condition::Paused`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PauseCause {
+    Pause,
+    Waiting,
+}
+
+/// Every condition that holds, from the motion authority's view.
+pub fn conditions(view: &AuthorityView) -> Vec<Condition> {
+    let mut out = Vec::new();
+    if let Some(e) = &view.estop {
+        out.push(Condition::EStopped {
+            reason: e.reason.clone(),
+            by: e.by.clone(),
+        });
+    }
+    if let Some(p) = &view.protective {
+        out.push(Condition::Faulted {
+            fault: p.latch.reason.clone(),
+        });
+    }
+    if let PoseTrust::Unknown { reason, .. } = &view.pose {
+        out.push(Condition::Lost {
+            reason: reason.clone(),
+        });
+    }
+    if view.manual {
+        out.push(Condition::Manual);
+    }
+    if view.relocalising {
+        out.push(Condition::Relocalising);
+    }
+    if let Some(p) = &view.pause {
+        out.push(Condition::Paused {
+            cause: PauseCause::Pause,
+            reason: p.reason.clone(),
+        });
+    }
+    if let Some(w) = &view.waiting {
+        out.push(Condition::Paused {
+            cause: PauseCause::Waiting,
+            reason: format!("{w}: resume to go on"),
+        });
+    }
+    out
+}
+
+/// Whether the pose is known, and by what.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct Position {
+    /// `unknown`, `confirmed` (someone said where it is, or the start pose) or `fixed` (a home
+    /// re-localisation measured it).
+    pub state: &'static str,
+    pub by: String,
+}
+
+impl From<&PoseTrust> for Position {
+    fn from(trust: &PoseTrust) -> Self {
+        match trust {
+            PoseTrust::Unknown { reason, .. } => Position {
+                state: "unknown",
+                by: reason.clone(),
+            },
+            PoseTrust::Trusted { by } => Position {
+                state: if by == "the home fix" {
+                    "fixed"
+                } else {
+                    "confirmed"
+                },
+                by: by.clone(),
+            },
+        }
     }
 }
 
-/// Every condition that holds: the latched fault, who has control if not the missions, and
-/// every pause.
-pub fn conditions(
-    fault: Option<&Fault>,
-    control: &bedside_runtime::mode::Mode,
-    pauses: &[Pause],
-) -> Vec<Condition> {
-    use bedside_runtime::mode::Mode as Control;
-    let mut out = Vec::new();
-    match fault {
-        Some(Fault::EmergencyStop { reason }) => out.push(Condition::EStopped {
-            reason: reason.clone(),
-        }),
-        Some(fault) => out.push(Condition::Faulted {
-            fault: fault.to_string(),
-        }),
-        None => {}
-    }
-    match control {
-        Control::Lost { reason }
-        | Control::StoppedOnFault {
-            lost: Some(reason), ..
-        } => out.push(Condition::Lost {
-            reason: reason.clone(),
-        }),
-        Control::Manual { lost } => {
-            if *lost {
-                out.push(Condition::Lost {
-                    reason: "taken over by the joystick while lost".into(),
-                });
-            }
-            out.push(Condition::Manual);
+/// The stops and who may move, as the motion authority holds them.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Stops {
+    pub estop: Option<Latch>,
+    pub protective: Option<Latch>,
+    pub pause: Option<Latch>,
+    /// Why the missions wait for a person's resume (`null`: they do not).
+    pub waiting: Option<String>,
+    /// Why the missions do not move now (`null`: they may).
+    pub missions_held_by: Option<String>,
+    /// Who may command motion now.
+    pub mover: Mover,
+    /// The manual lease: who holds it, and whether the dead-man is down.
+    pub lease: Option<Lease>,
+}
+
+impl From<&AuthorityView> for Stops {
+    fn from(view: &AuthorityView) -> Self {
+        Stops {
+            estop: view.estop.clone(),
+            protective: view.protective.as_ref().map(|p| p.latch.clone()),
+            pause: view.pause.clone(),
+            waiting: view.waiting.clone(),
+            missions_held_by: view.missions_held_by.clone(),
+            mover: view.permit.mover.clone(),
+            lease: view.lease.clone(),
         }
-        Control::Relocalising => out.push(Condition::Relocalising),
-        Control::Autonomous | Control::StoppedOnFault { lost: None, .. } => {}
     }
-    out.extend(pauses.iter().map(|p| Condition::Paused {
-        cause: p.cause,
-        reason: p.reason.clone(),
-    }));
-    out
 }
 
 /// Everything a dashboard shows at a glance.
@@ -175,7 +221,9 @@ pub struct Status {
     pub conditions: Vec<Condition>,
     /// Who drives: the missions, nobody (lost), the joystick, or stopped on a fault.
     pub control: bedside_runtime::mode::Mode,
-    /// Whether the pose is known (unknown, confirmed or fixed), since when and by what.
+    /// The stops, and who may move ([the stops](../stops.md)).
+    pub stops: Stops,
+    /// Whether the pose is known (unknown, confirmed or fixed), and by what.
     pub position: Position,
     /// Odometry's pose.
     pub pose: PoseView,
@@ -186,6 +234,7 @@ pub struct Status {
     pub wheel_speed_mm_s: WheelPair<f64>,
     /// The drive commands last written, as fractions of full drive.
     pub command: WheelPair<f64>,
+    /// The watchdog's latched fault (also a protective stop in `stops`).
     pub fault: Option<Fault>,
     pub active: Option<MissionRecord>,
     pub queued: usize,
@@ -242,25 +291,20 @@ pub async fn snapshot(api: &ApiState) -> Result<Status, ApiError> {
         .find(|r| matches!(r.state, MissionState::Active { .. }))
         .cloned();
     let queue = api.missions.state();
-    let position = api.missions.position();
-    let mode_now = api.modes.mode();
-    // From the mode actor's own mode: the restart's unknown position is listed once, as the
-    // pause it is, not again as "lost".
-    let conditions = conditions(fault.as_ref(), &mode_now, &api.missions.pauses());
-    let control = control(mode_now, &position);
+    let view = api.authority.view();
+    let conditions = conditions(&view);
     Ok(Status {
         mode: mode(ModeParts {
-            faulted: fault.is_some(),
-            lost: conditions
-                .iter()
-                .any(|c| matches!(c, Condition::Lost { .. })),
+            faulted: view.estop.is_some() || view.protective.is_some(),
+            lost: matches!(view.pose, PoseTrust::Unknown { .. }),
             motion: motion.state,
             active: active.is_some(),
             paused: matches!(queue, QueueState::Paused { .. }),
         }),
         conditions,
-        control,
-        position,
+        control: view.control.clone(),
+        stops: Stops::from(&view),
+        position: Position::from(&view.pose),
         pose: estimate.pose.into(),
         distance_since_fix_mm: estimate.distance_since_fix_mm,
         queue,
@@ -296,7 +340,7 @@ struct Feed {
     missions: broadcast::Receiver<MissionEvent>,
     pose: watch::Receiver<bedside_runtime::actors::odometer::PoseEstimate>,
     queue: watch::Receiver<QueueState>,
-    safety: watch::Receiver<bedside_runtime::actors::Safety>,
+    authority: watch::Receiver<AuthorityView>,
     next_status: Instant,
     /// When the last status event went out (the heartbeat counts from it).
     last_status: Instant,
@@ -336,9 +380,9 @@ impl Feed {
                     self.queue.borrow_and_update();
                     return self.status_event(false).await;
                 }
-                changed = self.safety.changed() => {
+                changed = self.authority.changed() => {
                     changed.ok()?;
-                    self.safety.borrow_and_update();
+                    self.authority.borrow_and_update();
                     return self.status_event(false).await;
                 }
                 () = tokio::time::sleep_until(self.last_status + HEARTBEAT) => {
@@ -412,7 +456,7 @@ pub async fn stream(
         missions: api.missions.subscribe(),
         pose: api.odometer.subscribe(),
         queue: api.missions.subscribe_state(),
-        safety: api.watchdog.subscribe(),
+        authority: api.authority.subscribe(),
         next_status: Instant::now(),
         last_status: Instant::now(),
         started: false,
@@ -447,73 +491,57 @@ mod tests {
         assert_eq!(mode(parts(false, false, idle, false, false)), Mode::Idle);
     }
 
-    /// Issue 14 item 13: a fault, a lost pose and a pause all show, none behind another.
+    /// Issue 14 item 13: a stop, a lost pose and a pause all show, none behind another.
     #[test]
     fn every_condition_that_holds_is_listed() {
-        use bedside_runtime::mode::Mode as Control;
-        let fault = Fault::EmergencyStop {
-            reason: "nurse".into(),
-        };
-        let control = Control::StoppedOnFault {
-            fault: fault.to_string(),
-            lost: Some("ranges disagree".into()),
-        };
-        let pauses = [
-            Pause {
-                cause: PauseCause::Operator,
-                reason: "patient asleep".into(),
-            },
-            Pause {
-                cause: PauseCause::PositionUnknown,
-                reason: POSITION_UNKNOWN.into(),
-            },
-        ];
+        use bedside_runtime::authority::{Event, MotionAuthority, StopStyle};
+        let mut a = MotionAuthority::new();
+        let mut on = |e| a.on(e, 0).unwrap();
+        on(Event::Pause {
+            reason: "patient asleep".into(),
+            by: "a nurse".into(),
+        });
+        on(Event::FixFailed {
+            reason: "ranges disagree".into(),
+        });
+        on(Event::EStop {
+            reason: "STOP".into(),
+            by: "the patient's screen".into(),
+        });
+        on(Event::Protective {
+            reason: "bumper closed".into(),
+            by: "the watchdog".into(),
+            style: StopStyle::Now,
+            contact: None,
+        });
+        let listed = conditions(&AuthorityView::of(&a));
         assert_eq!(
-            conditions(Some(&fault), &control, &pauses),
-            vec![
+            listed[..4],
+            [
                 Condition::EStopped {
-                    reason: "nurse".into()
+                    reason: "STOP".into(),
+                    by: "the patient's screen".into()
+                },
+                Condition::Faulted {
+                    fault: "bumper closed".into()
                 },
                 Condition::Lost {
                     reason: "ranges disagree".into()
                 },
                 Condition::Paused {
-                    cause: PauseCause::Operator,
+                    cause: PauseCause::Pause,
                     reason: "patient asleep".into()
-                },
-                Condition::Paused {
-                    cause: PauseCause::PositionUnknown,
-                    reason: POSITION_UNKNOWN.into()
                 },
             ]
         );
-        assert!(conditions(None, &Control::Autonomous, &[]).is_empty());
-    }
-
-    /// Issue 14 item 6: "autonomous" is not what holds while the position is unknown.
-    #[test]
-    fn control_is_not_autonomous_while_the_position_is_unknown() {
-        use bedside_runtime::mode::Mode as Control;
-        let position = |state| Position {
-            state,
-            since_ms: 0,
-            by: "test".into(),
-        };
         assert!(matches!(
-            control(Control::Autonomous, &position(PositionState::Unknown)),
-            Control::Lost { .. }
+            listed[4],
+            Condition::Paused {
+                cause: PauseCause::Waiting,
+                ..
+            }
         ));
-        assert_eq!(
-            control(Control::Autonomous, &position(PositionState::Fixed)),
-            Control::Autonomous
-        );
-        assert_eq!(
-            control(
-                Control::Manual { lost: false },
-                &position(PositionState::Unknown)
-            ),
-            Control::Manual { lost: false }
-        );
+        assert!(conditions(&AuthorityView::of(&MotionAuthority::new())).is_empty());
     }
 
     #[test]
@@ -539,6 +567,7 @@ mod tests {
             taken_at: t0 + Duration::from_millis(ms),
             since_previous: Duration::from_millis(50),
             missed_ticks: 0,
+            speed_bound_mm_s: 0.0,
         };
         let v = wheel_speeds(&s(1, 100, 100, 0), &s(2, 110, 95, 50), 2.0);
         assert_eq!(v, WheelPair::new(400.0, -200.0));

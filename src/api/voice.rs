@@ -10,8 +10,9 @@
 //! shows "Last heard: robot bring me the water". Kept in memory only: it is news, not state.
 
 use super::ApiState;
-use super::error::{ApiError, Body, OptionalBody};
-use super::missions::{NewMission, ReasonBody};
+use super::error::{ApiError, Body};
+use super::missions::NewMission;
+use super::stops::ReasonBody;
 use axum::Json;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
@@ -163,9 +164,8 @@ pub async fn perform(api: &ApiState, action: &VoiceAction) -> Result<String, Api
     let answer = match action {
         VoiceAction::EStop(body) => {
             let reason: ReasonBody = parse(body)?;
-            super::missions::estop(State(api.clone()), OptionalBody(Some(reason)))
-                .await?
-                .0
+            let reason = reason.reason.unwrap_or_else(|| STOP_REASON.into());
+            super::stops::estop_by(api, reason, "a spoken \"stop\"").await?
         }
         VoiceAction::Queue(body) => {
             let new: NewMission = parse(body)?;

@@ -382,7 +382,7 @@ impl Day {
                         biased;
                         fix = fix_events.recv() => match fix {
                             Ok(FixEvent::Succeeded(r)) => log.fixes.push(fix_point(index - 1, &r)),
-                            Ok(FixEvent::Failed { reason }) => {
+                            Ok(FixEvent::Failed { reason } | FixEvent::Interrupted { reason }) => {
                                 return Err(format!("the home fix failed: {reason}"));
                             }
                             Ok(FixEvent::Started) | Err(RecvError::Lagged(_)) => {}

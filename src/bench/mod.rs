@@ -145,7 +145,7 @@ async fn drive(
     let mut tolerance = config.navigation.tolerance(&config.platform);
     let navigator = Navigator {
         geometry: config.platform.geometry(),
-        motion: robot.motion.clone(),
+        plans: robot.plans.clone(),
         odometer: robot.odometer.clone(),
         tolerance,
         longest_leg_mm: config.room.diagonal_mm(),
@@ -162,7 +162,7 @@ async fn drive(
                     goals,
                 )
                 .map_err(|e| bedside_runtime::actors::motion::MotionError::Plan(e.to_string()))?;
-                navigator.motion.execute(plan).await.map(|_| 0)
+                navigator.plans.execute(plan).await.map(|_| 0)
             }
             Strategy::GoalByGoal { corrections } => {
                 tolerance.max_corrections = corrections;

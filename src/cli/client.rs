@@ -287,16 +287,22 @@ fn status_in_words(s: &Value) -> String {
     }
     for c in &conditions {
         let line = match c["condition"].as_str() {
-            Some("e-stopped") => format!("emergency stop latched: {}", text(&c["reason"])),
-            Some("faulted") => format!("fault latched: {}", text(&c["fault"])),
+            Some("e-stopped") => format!(
+                "emergency stop latched: {} (by {}): reset, then resume",
+                text(&c["reason"]),
+                text(&c["by"])
+            ),
+            Some("faulted") => format!(
+                "protective stop latched: {}: reset once its cause is gone, then resume",
+                text(&c["fault"])
+            ),
             Some("lost") => format!("lost: {}", text(&c["reason"])),
             Some("manual") => "the joystick has control".to_string(),
             Some("relocalising") => "re-localising at home".to_string(),
-            Some("paused") => format!(
-                "paused ({}): {}",
-                text(&c["cause"]).replace('-', " "),
-                text(&c["reason"])
-            ),
+            Some("paused") if c["cause"] == "waiting" => {
+                format!("waiting for a resume: {}", text(&c["reason"]))
+            }
+            Some("paused") => format!("paused: {}", text(&c["reason"])),
             _ => c.to_string(),
         };
         lines.push(format!("  - {line}"));
@@ -309,7 +315,7 @@ fn status_in_words(s: &Value) -> String {
         Some("manual") if control["lost"] == true => "the joystick (lost)".to_string(),
         Some("manual") => "the joystick".to_string(),
         Some("stopped-on-fault") => {
-            format!("nobody: stopped on a fault ({})", text(&control["fault"]))
+            format!("nobody: stopped ({})", text(&control["fault"]))
         }
         _ => control.to_string(),
     };

@@ -36,7 +36,7 @@ pub struct WebSettings {
     /// The place the patient is at: where items are brought unless an item says otherwise.
     pub patient_place: String,
     /// Overrides of the patient view's words (keys: [`DEFAULT_TEXT`]); `{item}`, `{place}`,
-    /// `{seconds}`, `{reason}` and `{text}` are filled in where the default has them.
+    /// `{seconds}`, `{reason}`, `{text}` and `{error}` are filled in where the default has them.
     pub text: BTreeMap<String, String>,
 }
 
@@ -59,6 +59,16 @@ pub const DEFAULT_TEXT: &[(&str, &str)] = &[
         "The robot is stopped and will not move. When it is safe, press Continue.",
     ),
     ("continue", "Continue"),
+    ("stop_failed", "STOP did not reach the robot ({error}). Press it again, or hold the robot back by hand."),
+    ("bumped", "The robot touched something and stopped"),
+    (
+        "bumped_help",
+        "A caregiver can back it away. If nothing touches it now, press Continue.",
+    ),
+    ("halted", "The robot stopped itself"),
+    ("paused_help", "Press Continue when the robot may go on."),
+    ("waiting", "Waiting to go on"),
+    ("waiting_help", "The robot waits for someone to say it may go on. Press Continue when it may."),
     ("bring", "Bring {item}"),
     ("go_home", "Go home"),
     ("urgent", "Urgent"),

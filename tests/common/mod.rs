@@ -97,3 +97,44 @@ pub async fn run_to_end(
         }
     }
 }
+
+/// Waits (polling the queue on the paused clock) until mission `id` is held by a stop: queued
+/// again, to go on from the step it was at. Returns its record.
+pub async fn wait_held(robot: &Robot, id: bedside_mission::MissionId) -> MissionRecord {
+    for _ in 0..10_000 {
+        let record = robot.missions.get(id).await.expect("the mission exists");
+        if record.held.is_some() {
+            return record;
+        }
+        assert!(
+            !record.state.is_finished(),
+            "mission {id} finished instead of being held: {:?}",
+            record.state
+        );
+        tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+    }
+    panic!("mission {id} was never held");
+}
+
+/// Collects events until mission `id` is held by a stop or finishes; returns its record then.
+pub async fn run_until_held(
+    events: &mut broadcast::Receiver<MissionEvent>,
+    id: bedside_mission::MissionId,
+) -> MissionRecord {
+    loop {
+        match events.recv().await.expect("mission events keep flowing") {
+            MissionEvent::Held(record) | MissionEvent::Finished(record) if record.id == id => {
+                return record;
+            }
+            _ => {}
+        }
+    }
+}
+
+/// Why a stop held `record` (panics, naming its state, if it was not held).
+pub fn held_reason(record: &MissionRecord) -> &str {
+    match &record.held {
+        Some(held) => &held.reason,
+        None => panic!("mission {} was not held: {:?}", record.id, record.state),
+    }
+}

@@ -18,7 +18,7 @@
 
 pub mod control_thread;
 pub mod floor;
-pub mod mode_switch;
+pub mod authority;
 pub mod motion;
 pub mod navigator;
 pub mod odometer;
@@ -45,6 +45,10 @@ pub struct Sample {
     pub since_previous: Duration,
     /// Sampler ticks missed so far (the loop could not keep its period).
     pub missed_ticks: u64,
+    /// The fastest either wheel may be moving after this sample (mm/s): the larger of the speed
+    /// it measured and the speed the command now in force drives towards. How far the robot can
+    /// go before the next sample, which the watchdog bounds ([`watchdog::StaleBounds`]).
+    pub speed_bound_mm_s: f64,
 }
 
 /// Why the watchdog stopped the robot.
@@ -55,10 +59,26 @@ pub enum Fault {
     Bumper { switches: BumperState },
     #[error("backend error: {0}")]
     Backend(HalError),
-    #[error("no counter sample for {age_ms} ms")]
-    StaleSamples { age_ms: u64 },
-    #[error("emergency stop requested: {reason}")]
-    EmergencyStop { reason: String },
+    /// Nothing came from the counters while the robot could have moved past its blind bound:
+    /// they are silent (the loop itself was on time).
+    #[error(
+        "no counter sample for {age_ms} ms: the robot may have moved {blind_mm:.0} mm without one (bound {bound_mm:.0} mm); the counters are silent"
+    )]
+    StaleSamples {
+        age_ms: u64,
+        blind_mm: f64,
+        bound_mm: f64,
+    },
+    /// A sample came, but after a gap in which the robot moved further than its blind bound (the
+    /// control loop could not run: the machine is overloaded).
+    #[error(
+        "the control loop went {gap_ms} ms without a counter sample while the robot moved up to {travelled_mm:.0} mm (bound {bound_mm:.0} mm): the machine is overloaded"
+    )]
+    BlindTravel {
+        gap_ms: u64,
+        travelled_mm: f64,
+        bound_mm: f64,
+    },
     #[error(
         "the {wheel} wheel is driven but its counter has not changed for {stalled_ms} ms (stall or dead encoder)"
     )]
@@ -75,10 +95,6 @@ pub enum Fault {
     /// row (a slow backend, a starved thread): its timing can no longer be trusted.
     #[error("the control loop overran {consecutive} periods in a row (limit {limit})")]
     Overrun { consecutive: u32, limit: u32 },
-    /// A fault that was latched when the runtime stopped (a crash, a power cut), restored from
-    /// the mission database: the robot does not move until it is reset, as before the restart.
-    #[error("{text} (latched before the restart)")]
-    BeforeRestart { text: String },
 }
 
 /// A fault's cause as it stands now, published by the actor that can observe it, so that the

@@ -13,8 +13,20 @@
 //! latched the actor keeps commanding zero on every sample, which also tells whether the drives
 //! still answer. It watches for a stalled wheel (driven, not turning) with the
 //! [`StallMonitor`].
+//!
+//! **Who may move is not decided here.** The motion authority ([`crate::authority`]) publishes a
+//! [`Permit`]; every plan and every manual setpoint carries the epoch it was granted under, and
+//! this stage takes it only if [`Permit::allows`] it — so a request from a source that no longer
+//! holds the permit, or from before a stop, never moves the robot. When the epoch changes,
+//! whatever ran under the old one ends the way the permit says: at once ([`StopStyle::Now`]), or
+//! braking along the path at the configured deceleration ([`StopStyle::Controlled`], a pause),
+//! the plan failing with [`MotionError::Revoked`] only once the robot stands. Under a protective
+//! stop for a bumper the permit may let the lease holder back off the contact
+//! ([`Mover::Recovery`]): this stage clamps those setpoints itself — straight, away, at creep
+//! speed, within the recovery distance of that stop.
 
 use super::{Condition, Fault, FaultReporter, Safety, Sample};
+use crate::authority::{Away, Claim, Mover, Permit, StopStyle};
 use crate::controller::{ControllerConfig, SegmentController, SegmentOutcome, Step};
 use crate::hal::{DriveCommand, WheelMotors};
 use crate::manual::ManualController;
@@ -40,8 +52,12 @@ pub enum MotionError {
     Busy,
     #[error("refused: no counter sample yet")]
     NoSamples,
-    #[error("refused: the joystick is driving")]
-    Manual,
+    /// The permit does not let this request's source move now (a stop, another source).
+    #[error("not permitted to move now: {0}")]
+    NotPermitted(String),
+    /// The permit changed under the plan (a stop, a take-over): the robot has stopped.
+    #[error("stopped: {0}")]
+    Revoked(String),
     #[error("segment {index} did not finish within {limit_ms} ms")]
     SegmentTimeout { index: usize, limit_ms: u64 },
     #[error("halted")]
@@ -99,6 +115,9 @@ pub enum MotionEvent {
 enum Request {
     Execute {
         plan: Plan,
+        /// What the plan claims to be and the permit's epoch it was granted under.
+        claim: Claim,
+        epoch: u64,
         reply: oneshot::Sender<Result<PlanOutcome, MotionError>>,
     },
     Halt {
@@ -106,8 +125,38 @@ enum Request {
     },
 }
 
-/// Wheel-speed setpoints (mm/s) for manual driving; `None`: not driving manually.
-pub type ManualSetpoint = Option<WheelPair<f64>>;
+/// Wheel-speed setpoints (mm/s) for manual driving, with the permit's epoch they were granted
+/// under; `None`: not driving manually.
+pub type ManualSetpoint = Option<(u64, WheelPair<f64>)>;
+
+/// How a contact is backed off under a protective stop ([`Mover::Recovery`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RecoveryLimits {
+    /// Creep speed of the centre point (mm/s).
+    pub speed_mm_s: f64,
+    /// How far the robot may back off per protective stop (mm of centre travel).
+    pub travel_mm: f64,
+}
+
+/// The manual setpoint a recovery may take: straight (the mean of the wheels), only `away`,
+/// at most `speed_mm_s`; zero once `travelled_mm` has reached the allowance.
+pub fn recovery_setpoint(
+    asked: WheelPair<f64>,
+    away: Away,
+    limits: RecoveryLimits,
+    travelled_mm: f64,
+) -> WheelPair<f64> {
+    if travelled_mm >= limits.travel_mm {
+        return WheelPair::splat(0.0);
+    }
+    let mean = (asked.left + asked.right) / 2.0;
+    let allowed = match away {
+        Away::Forward => mean.clamp(0.0, limits.speed_mm_s),
+        Away::Reverse => mean.clamp(-limits.speed_mm_s, 0.0),
+    };
+    let allowed = if allowed.is_finite() { allowed } else { 0.0 };
+    WheelPair::splat(allowed)
+}
 
 #[derive(Debug, Clone)]
 pub struct MotionHandle {
@@ -118,11 +167,23 @@ pub struct MotionHandle {
 }
 
 impl MotionHandle {
-    /// Runs a plan to its end. Dropping the returned future aborts the plan and stops the robot.
-    pub async fn execute(&self, plan: Plan) -> Result<PlanOutcome, MotionError> {
+    /// Runs a plan to its end, as `claim` under the permit's `epoch` (the authority's
+    /// [`crate::actors::authority::PlanGate`] is the way in). Dropping the returned future aborts
+    /// the plan and stops the robot.
+    pub(crate) async fn execute(
+        &self,
+        plan: Plan,
+        claim: Claim,
+        epoch: u64,
+    ) -> Result<PlanOutcome, MotionError> {
         let (reply, rx) = oneshot::channel();
         self.requests
-            .send(Request::Execute { plan, reply })
+            .send(Request::Execute {
+                plan,
+                claim,
+                epoch,
+                reply,
+            })
             .await
             .map_err(|_| MotionError::Stopped)?;
         rx.await.map_err(|_| MotionError::Stopped)?
@@ -139,17 +200,17 @@ impl MotionHandle {
         rx.await.map_err(|_| MotionError::Stopped)
     }
 
-    /// Drives manually at these wheel speeds (mm/s) from the next sample on, until
-    /// [`MotionHandle::stop_manual`]. Never waits. Ignored while a fault is latched or a plan
-    /// runs (halt it first).
-    pub fn drive_manual(&self, left_mm_s: f64, right_mm_s: f64) {
+    /// Drives manually at these wheel speeds (mm/s) from the next sample on, under the permit's
+    /// `epoch`, until [`MotionHandle::stop_manual`]. Never waits. Ignored unless the permit lets
+    /// a manual setpoint of that epoch move (only the authority's actor sends these).
+    pub(crate) fn drive_manual(&self, epoch: u64, left_mm_s: f64, right_mm_s: f64) {
         self.manual
-            .send_replace(Some(WheelPair::new(left_mm_s, right_mm_s)));
+            .send_replace(Some((epoch, WheelPair::new(left_mm_s, right_mm_s))));
     }
 
     /// Stops manual driving: the motors are stopped as soon as the actor sees it, without
     /// waiting for a sample. Never waits.
-    pub fn stop_manual(&self) {
+    pub(crate) fn stop_manual(&self) {
         self.manual.send_replace(None);
     }
 
@@ -164,6 +225,9 @@ impl MotionHandle {
 
 struct Active {
     plan: Plan,
+    /// Set when a new epoch ended it with a controlled stop: the segment is braking to rest, and
+    /// the plan then fails with this reason.
+    revoked: Option<String>,
     reply: oneshot::Sender<Result<PlanOutcome, MotionError>>,
     /// Counts when the plan started: segment targets are relative to these.
     origin: WheelPair<i64>,
@@ -191,6 +255,13 @@ pub struct MotionChecks {
 
 struct MotionActor {
     params: ControllerConfig,
+    recovery: RecoveryLimits,
+    /// The authority's permit as last read.
+    permit: Permit,
+    /// The protective stop whose recovery budget `recovered_mm` counts, and how far the centre
+    /// has travelled backing off its contact.
+    recovery_of: Option<u64>,
+    recovered_mm: f64,
     motors: Box<dyn WheelMotors>,
     faults: FaultReporter,
     checks: MotionChecks,
@@ -201,6 +272,8 @@ struct MotionActor {
     events: broadcast::Sender<MotionEvent>,
     active: Option<Active>,
     latest: Option<Sample>,
+    /// The sample before `latest` (a recovery's travel is counted between them).
+    latest_before: Option<Sample>,
     fault: Option<Fault>,
     /// When the last command write started, for the loop's phase breakdown.
     write_started: Option<Instant>,
@@ -216,12 +289,14 @@ struct Inbox {
     requests: mpsc::Receiver<Request>,
     manual: watch::Receiver<ManualSetpoint>,
     safety: watch::Receiver<Safety>,
+    permit: watch::Receiver<Permit>,
 }
 
 impl Inbox {
     /// Whether nothing has arrived (a closed channel counts as something: it ends the stage).
     fn nothing_pending(&self) -> bool {
         matches!(self.safety.has_changed(), Ok(false))
+            && matches!(self.permit.has_changed(), Ok(false))
             && matches!(self.manual.has_changed(), Ok(false))
             && self.requests.is_empty()
             && !self.requests.is_closed()
@@ -237,14 +312,27 @@ pub struct Motion {
     inbox: Inbox,
 }
 
+/// What the motion stage obeys: the watchdog's latch (a fault stops the motors before anything
+/// else) and the authority's permit (who may move).
+pub struct MotionRule {
+    pub safety: watch::Receiver<Safety>,
+    pub permit: watch::Receiver<Permit>,
+    pub recovery: RecoveryLimits,
+}
+
 /// Makes the motion stage and the handle the rest of the robot drives it through.
 pub fn motion(
     params: ControllerConfig,
     motors: Box<dyn WheelMotors>,
-    safety: watch::Receiver<Safety>,
+    rule: MotionRule,
     faults: FaultReporter,
     checks: MotionChecks,
 ) -> (MotionHandle, Motion) {
+    let MotionRule {
+        safety,
+        mut permit,
+        recovery,
+    } = rule;
     let (request_tx, requests) = mpsc::channel(8);
     let (manual_tx, manual) = watch::channel::<ManualSetpoint>(None);
     let (status_tx, status_rx) = watch::channel(MotionStatus {
@@ -254,6 +342,10 @@ pub fn motion(
     let (events, _) = broadcast::channel(64);
     let actor = MotionActor {
         params,
+        recovery,
+        permit: permit.borrow_and_update().clone(),
+        recovery_of: None,
+        recovered_mm: 0.0,
         motors,
         faults,
         checks,
@@ -263,6 +355,7 @@ pub fn motion(
         events: events.clone(),
         active: None,
         latest: None,
+        latest_before: None,
         fault: safety.borrow().fault().cloned(),
         write_started: None,
         trace: StepTrace::default(),
@@ -281,6 +374,7 @@ pub fn motion(
                 requests,
                 manual,
                 safety,
+                permit,
             },
         },
     )
@@ -313,6 +407,14 @@ impl Motion {
                     let state = inbox.safety.borrow_and_update().clone();
                     actor.on_safety(state).await;
                 }
+                changed = inbox.permit.changed() => {
+                    if changed.is_err() {
+                        actor.shut_down("motion authority gone").await;
+                        return ControlFlow::Break(());
+                    }
+                    let permit = inbox.permit.borrow_and_update().clone();
+                    actor.on_permit(permit).await;
+                }
                 changed = inbox.manual.changed() => {
                     if changed.is_ok() {
                         let setpoint = *inbox.manual.borrow_and_update();
@@ -337,6 +439,41 @@ impl Motion {
     /// command path).
     pub(crate) async fn on_sample(&mut self, sample: Sample) {
         self.actor.on_sample(sample).await;
+    }
+
+    /// The fastest either wheel may be moving after the last sample (mm/s): the larger of the
+    /// speed measured over the last sample period and the speed the command now in force drives
+    /// towards (the watchdog's blind-travel bound is a distance at this speed).
+    pub(crate) fn speed_bound_mm_s(&self) -> f64 {
+        let a = &self.actor;
+        let p = &a.params;
+        let commanded = a
+            .status
+            .borrow()
+            .command
+            .map(|c| c.fraction().abs() * p.full_command_speed_mm_s);
+        let measured = match (a.latest_before, a.latest) {
+            (Some(before), Some(latest)) => {
+                let dt = latest
+                    .taken_at
+                    .saturating_duration_since(before.taken_at)
+                    .as_secs_f64();
+                if dt > 0.0 {
+                    latest
+                        .counts
+                        .since(before.counts)
+                        .map(|n| n.unsigned_abs() as f64 * p.mm_per_pulse / dt)
+                } else {
+                    WheelPair::splat(0.0)
+                }
+            }
+            _ => WheelPair::splat(0.0),
+        };
+        commanded
+            .left
+            .max(commanded.right)
+            .max(measured.left)
+            .max(measured.right)
     }
 
     /// What the last sample did: the controller's step and the command (the recorder's tap).
@@ -364,12 +501,66 @@ impl MotionActor {
     async fn on_safety(&mut self, safety: Safety) {
         match safety {
             Safety::Faulted { fault, .. } => {
+                // The stop first; a recovery the permit allows goes on from the next sample.
                 self.stop_motors(&fault.to_string()).await;
                 self.abort(MotionError::Fault(fault.clone()));
-                self.end_manual();
+                if !self.recovering() {
+                    self.end_manual();
+                }
                 self.fault = Some(fault);
             }
             Safety::Clear => self.fault = None,
+        }
+    }
+
+    /// Whether manual setpoints now back off a contact under a protective stop: the permit says
+    /// so, and the watchdog's latch (if any) is that bumper.
+    fn recovering(&self) -> bool {
+        matches!(self.permit.mover, Mover::Recovery { .. })
+            && self
+                .fault
+                .as_ref()
+                .is_none_or(|f| matches!(f, Fault::Bumper { .. }))
+    }
+
+    /// A new permit: whatever runs under an older epoch ends as the permit says.
+    async fn on_permit(&mut self, permit: Permit) {
+        let epoch_changed = permit.epoch != self.permit.epoch;
+        self.permit = permit;
+        if !epoch_changed {
+            return;
+        }
+        let because = self.permit.because.clone();
+        if let Mover::Recovery { stop, .. } = self.permit.mover
+            && self.recovery_of != Some(stop)
+        {
+            self.recovery_of = Some(stop);
+            self.recovered_mm = 0.0;
+        }
+        if self.manual.is_some() {
+            self.end_manual();
+            self.setpoint = None;
+            self.stop_motors(&because).await;
+        }
+        let Some(mut active) = self.active.take() else {
+            return;
+        };
+        match self.permit.ending {
+            StopStyle::Controlled if active.revoked.is_none() => {
+                // Brake along the path; the plan fails once the robot stands.
+                if let Some(sample) = self.latest {
+                    active
+                        .controller
+                        .stop_short(sample.counts.since(active.segment_start));
+                }
+                active.revoked = Some(because);
+                self.active = Some(active);
+            }
+            _ => {
+                self.stop_motors(&because).await;
+                let _ = active.reply.send(Err(MotionError::Revoked(because)));
+                self.set_idle();
+            }
         }
     }
 
@@ -381,11 +572,16 @@ impl MotionActor {
                 self.end_manual();
                 let _ = reply.send(());
             }
-            Request::Execute { plan, reply } => {
+            Request::Execute {
+                plan,
+                claim,
+                epoch,
+                reply,
+            } => {
                 if let Some(fault) = &self.fault {
                     let _ = reply.send(Err(MotionError::Faulted(fault.clone())));
-                } else if self.manual.is_some() {
-                    let _ = reply.send(Err(MotionError::Manual));
+                } else if !self.permit.allows(claim, epoch) {
+                    let _ = reply.send(Err(MotionError::NotPermitted(self.who_may_move())));
                 } else if self.active.is_some() {
                     let _ = reply.send(Err(MotionError::Busy));
                 } else if let Some(sample) = self.latest {
@@ -399,6 +595,7 @@ impl MotionActor {
                         controller: SegmentController::new(self.params, WheelPair::splat(0)),
                         deadline: sample.taken_at,
                         plan,
+                        revoked: None,
                         reply,
                         origin: sample.counts,
                         index: 0,
@@ -413,6 +610,19 @@ impl MotionActor {
                 }
             }
         }
+    }
+
+    /// Who the permit lets move, for a refusal's text.
+    fn who_may_move(&self) -> String {
+        let who = match &self.permit.mover {
+            Mover::Nobody => "nobody may move".to_string(),
+            Mover::Missions => "only the missions may move".to_string(),
+            Mover::Fix => "only the home fix may move".to_string(),
+            Mover::Manual { owner } | Mover::Recovery { owner, .. } => {
+                format!("only {owner} may move")
+            }
+        };
+        format!("{who} ({})", self.permit.because)
     }
 
     /// Sets up `active.index` as the running segment, starting from `sample`.
@@ -452,6 +662,9 @@ impl MotionActor {
 
     /// A new manual setpoint, or the end of manual driving.
     async fn on_manual(&mut self, setpoint: ManualSetpoint) {
+        // A setpoint granted under another epoch, or under a permit that lets no manual driving
+        // move, is not followed: it is what someone asked for before a stop.
+        let setpoint = setpoint.filter(|(epoch, _)| self.permit.allows(Claim::Manual, *epoch));
         self.setpoint = setpoint;
         match setpoint {
             None if self.manual.is_some() => {
@@ -461,8 +674,8 @@ impl MotionActor {
             None => {}
             Some(_) if self.manual.is_some() => {}
             Some(_) => {
-                if let Some(fault) = &self.fault {
-                    tracing::warn!(%fault, "manual driving refused: a fault is latched");
+                if self.fault.is_some() && !self.recovering() {
+                    tracing::warn!("manual driving refused: a fault is latched");
                 } else if self.active.is_some() {
                     tracing::warn!("manual driving refused: a plan is running");
                 } else {
@@ -480,10 +693,28 @@ impl MotionActor {
         }
     }
 
+    /// The setpoint to drive with now: the one asked for, clamped for a recovery.
+    fn manual_setpoint(&mut self, sample: &Sample) -> WheelPair<f64> {
+        let asked = self.setpoint.map(|(_, s)| s).unwrap_or_default();
+        let Mover::Recovery { away, .. } = self.permit.mover else {
+            return asked;
+        };
+        if let Some(previous) = self.latest_before {
+            let travel = sample.counts.since(previous.counts);
+            let mean = (travel.left + travel.right) as f64 / 2.0;
+            self.recovered_mm += mean.abs() * self.params.mm_per_pulse;
+        }
+        recovery_setpoint(asked, away, self.recovery, self.recovered_mm)
+    }
+
     async fn on_sample(&mut self, sample: Sample) {
+        self.latest_before = self.latest;
         self.latest = Some(sample);
         self.trace = StepTrace::default();
-        if self.fault.is_some() {
+        // Under a latched stop, zero on every sample — but a plan braking for a controlled
+        // protective stop brakes to rest first.
+        let stopped = self.fault.is_some() || (self.permit.latched && self.active.is_none());
+        if stopped && !(self.recovering() && self.manual.is_some()) {
             self.trace.kind = StepKind::Faulted;
             // Keep the drives at zero while stopped: a drive that lost a message stops anyway,
             // and a silent one shows up as a condition that blocks the reset.
@@ -508,7 +739,8 @@ impl MotionActor {
         }
         if let Some(mut manual) = self.manual.take() {
             self.trace.kind = StepKind::Manual;
-            let command = manual.step(sample.counts, self.setpoint.unwrap_or_default());
+            let setpoint = self.manual_setpoint(&sample);
+            let command = manual.step(sample.counts, setpoint);
             self.manual = Some(manual);
             if let Err(error) = self.write(command).await {
                 self.end_manual();
@@ -528,9 +760,13 @@ impl MotionActor {
             Ok(Progress::Running) => self.active = Some(active),
             Ok(Progress::Complete) => {
                 self.stop_motors("plan complete").await;
-                let _ = active.reply.send(Ok(PlanOutcome {
-                    segments: active.outcomes,
-                }));
+                let result = match active.revoked.take() {
+                    Some(because) => Err(MotionError::Revoked(because)),
+                    None => Ok(PlanOutcome {
+                        segments: active.outcomes,
+                    }),
+                };
+                let _ = active.reply.send(result);
                 self.set_idle();
             }
             Err(error) => {
@@ -582,7 +818,8 @@ impl MotionActor {
                     tracing::info!(index = active.index, residual = ?outcome.residual(), settled = outcome.settled, "segment done");
                     active.outcomes.push(outcome);
                     active.index += 1;
-                    if active.index == active.plan.segments.len() {
+                    // A plan braking for a controlled stop ends with the segment it braked in.
+                    if active.index == active.plan.segments.len() || active.revoked.is_some() {
                         return Ok(Progress::Complete);
                     }
                     // Start the next segment on this same sample: no sample is wasted.

@@ -7,7 +7,9 @@
 //! from where the robot is. The correction move is an ordinary turn–drive–turn, so the platform
 //! still only makes the paper's two motions.
 
-use crate::actors::motion::{MotionError, MotionHandle, PlanOutcome};
+use crate::actors::authority::PlanGate;
+use crate::actors::motion::{MotionError, PlanOutcome};
+use crate::authority::Claim;
 use crate::actors::odometer::OdometerHandle;
 use crate::arrival::Tolerance;
 use crate::arrival::{Arrival, misses};
@@ -25,11 +27,12 @@ pub struct DriveOutcome {
     pub arrival: Option<Arrival>,
 }
 
-/// Drives through goals with the motion actor, reading the pose from the odometer.
+/// Drives through goals with the motion actor (through the authority's gate for its kind of
+/// source), reading the pose from the odometer.
 #[derive(Debug, Clone)]
 pub struct Navigator {
     pub geometry: Geometry,
-    pub motion: MotionHandle,
+    pub plans: PlanGate,
     pub odometer: OdometerHandle,
     pub tolerance: Tolerance,
     /// The room's diagonal: a leg longer than this starts or ends outside the room (odometry gone
@@ -38,6 +41,14 @@ pub struct Navigator {
 }
 
 impl Navigator {
+    /// The same navigator driving as another kind of source (a home fix someone asked for).
+    pub fn as_claim(&self, claim: Claim) -> Navigator {
+        Navigator {
+            plans: self.plans.as_claim(claim),
+            ..self.clone()
+        }
+    }
+
     /// Drives to each goal in turn. Fails with the first motion error (a fault, a halt).
     ///
     /// Route legs are driven forwards (the robot arrives at each waypoint facing along its leg);
@@ -93,6 +104,6 @@ impl Navigator {
         // Text for now: `src/bench/mod.rs` (owned by the bench work) builds `Plan` from a
         // string too; make the variant `Plan(#[source] PlanError)` together with it.
         .map_err(|e| MotionError::Plan(e.to_string()))?;
-        self.motion.execute(plan).await
+        self.plans.execute(plan).await
     }
 }

@@ -9,6 +9,7 @@
 
 use crate::actors::motion::{MotionError, MotionState};
 use crate::actors::navigator::Navigator;
+use crate::authority::Claim;
 use crate::hal::RangeFinders;
 use crate::planner::Goal;
 use crate::pose::{Pose, wrap_angle};
@@ -67,6 +68,10 @@ pub enum FixError {
     /// `MotionError` has no serialised form.
     #[error("turning to a view failed: {0}")]
     Turn(String),
+    /// A stop (a pause, an e-stop, a take-over) ended the fix's turn: the fix did not fail, and the
+    /// pose is what it was.
+    #[error("interrupted: {0}")]
+    Interrupted(String),
     #[error(transparent)]
     Solve(#[from] SolveError),
     #[error("fix rejected: {0}")]
@@ -134,7 +139,10 @@ const RANGE_EVENTS: usize = 256;
 pub enum FixEvent {
     Started,
     Succeeded(FixReport),
+    /// No fix: the robot is lost.
     Failed { reason: String },
+    /// A stop ended the fix before it could decide: the pose is what it was.
+    Interrupted { reason: String },
 }
 
 /// What the fix is checked against.
@@ -208,11 +216,23 @@ pub fn spawn_relocaliser(
         while let Some((prior, reply)) = requests.recv().await {
             let _ = publish.send(FixEvent::Started);
             tell.attempt += 1;
+            // A fix someone asked for ("at home now") turns as that fix, under the authority's
+            // permit for it; a home mission's fix turns as the missions.
+            let navigator = match prior {
+                Prior::Home => navigator.as_claim(Claim::FixPlan),
+                Prior::Odometry => navigator.clone(),
+            };
             let result = relocalise(&config, prior, rangers.as_mut(), &navigator, &tell).await;
             let _ = publish.send(match &result {
                 Ok(report) => {
                     tracing::info!(before = %report.before, after = %report.after, "re-localised");
                     FixEvent::Succeeded(report.clone())
+                }
+                Err(FixError::Interrupted(reason)) => {
+                    tracing::info!(%reason, "re-localisation interrupted");
+                    FixEvent::Interrupted {
+                        reason: reason.clone(),
+                    }
                 }
                 Err(error) => {
                     tracing::warn!(%error, "re-localisation failed: lost");
@@ -250,7 +270,7 @@ impl Told {
 
 /// Waits until the wheels have not moved for `settle` (up to ten settle times).
 async fn settle(navigator: &Navigator, settle: Duration) -> Result<(), FixError> {
-    if navigator.motion.status().state != MotionState::Idle {
+    if navigator.plans.motion().status().state != MotionState::Idle {
         return Err(FixError::NotAtRest);
     }
     let mut estimate = navigator.odometer.subscribe();
@@ -278,7 +298,10 @@ async fn turn_to(navigator: &Navigator, heading_rad: f64) -> Result<(), FixError
         .drive(std::slice::from_ref(&goal))
         .await
         .map(|_| ())
-        .map_err(|e: MotionError| FixError::Turn(e.to_string()))
+        .map_err(|e: MotionError| match e {
+            MotionError::Revoked(why) | MotionError::NotPermitted(why) => FixError::Interrupted(why),
+            e => FixError::Turn(e.to_string()),
+        })
 }
 
 async fn relocalise(

@@ -216,7 +216,7 @@ impl SamplerCycle {
                     .condition
                     .send_if_modified(|c| c.take().is_some());
                 self.seq += 1;
-                let sample = Sample {
+                let mut sample = Sample {
                     seq: self.seq,
                     counts: reading.counts,
                     taken_at: reading.taken_at,
@@ -224,11 +224,13 @@ impl SamplerCycle {
                         reading.taken_at.saturating_duration_since(last.taken_at)
                     }),
                     missed_ticks: self.missed,
+                    speed_bound_mm_s: 0.0,
                 };
                 self.accepted = Some(reading);
                 // Stepped before it is published: the command goes out first, odometry and the
                 // watchdog see the sample after.
                 self.motion.on_sample(sample).await;
+                sample.speed_bound_mm_s = self.motion.speed_bound_mm_s();
                 let done = Instant::now();
                 let write_started = self.motion.take_write_started().unwrap_or(done);
                 phase(

@@ -10,7 +10,6 @@ mod assets;
 
 pub use assets::{ASSETS, Asset, asset_for};
 
-use super::manual::{LeaseHandle, spawn_lease};
 use crate::BedsideSettings;
 use axum::extract::{Request, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
@@ -25,19 +24,16 @@ use super::error::ApiError;
 pub struct WebApp {
     /// `GET /web/config`'s answer, built once: the configuration does not change while running.
     page_config: Value,
-    pub(super) lease: LeaseHandle,
+    /// How the on-screen joystick's deflection becomes wheel speeds: the gamepad's own mapping
+    /// (`[joystick]`'s dead zone, speed and turn limits).
+    pub(super) mapping: bedside_runtime::manual::StickMapping,
 }
 
 impl WebApp {
-    /// Built on the robot's runtime (the lease's timer runs there).
-    pub fn new(
-        config: &BedsideSettings,
-        modes: bedside_runtime::actors::mode_switch::ModeHandle,
-    ) -> Self {
-        let mapping = config.joystick.mapping(config.platform.wheel_base_mm);
+    pub fn new(config: &BedsideSettings) -> Self {
         WebApp {
             page_config: page_config(config),
-            lease: spawn_lease(modes, mapping),
+            mapping: config.joystick.mapping(config.platform.wheel_base_mm),
         }
     }
 }

@@ -22,9 +22,11 @@ pub struct Outcome {
     pub broken: Option<&'static str>,
 }
 
-/// Waits on the signals, the actors, the relocaliser's fixes, the mode and the missions' events,
-/// printing each. Without `serve` it returns once every startup mission has finished or the queue
-/// pauses; with it, only on a signal, an actor's exit or a closed channel.
+/// Waits on the signals, the actors, the relocaliser's fixes, the motion authority and the
+/// missions' events, printing each. Without `serve` it returns once every startup mission has
+/// finished, or once the missions are held (a stop, a pause, a lost pose: they need a person,
+/// and a run without an API has none) and none is active — also when that is so from the start;
+/// with it, only on a signal, an actor's exit or a closed channel.
 pub async fn event_loop(started: &mut Started, serve: bool) -> Outcome {
     let Started {
         signals,
@@ -42,10 +44,14 @@ pub async fn event_loop(started: &mut Started, serve: bool) -> Outcome {
     let mut fixes = robot.relocaliser.subscribe();
     // The odometry pose the last fix started from, until the mission that made it finishes.
     let mut fix_before = None;
-    let mut modes = robot.modes.subscribe();
-    // Without `serve`, a pause ends the run once the queue has settled: the mission whose
-    // failure paused it sends its final record only after the pause.
-    let mut ending = false;
+    let mut authority = robot.authority.subscribe();
+    let mut control = authority.borrow_and_update().control.clone();
+    if !matches!(control, Mode::Autonomous | Mode::Relocalising) {
+        say!("mode: {}", describe_mode(&control));
+    }
+    // Without `serve`, held missions end the run once the queue has settled: the mission a stop
+    // held, or whose failure paused it, sends its final record only after the stop.
+    let mut ending = !serve && authority.borrow().missions_held_by.is_some();
     let queue = robot.missions.clone();
     while serve || !expected.is_subset(&finished) {
         tokio::select! {
@@ -68,14 +74,18 @@ pub async fn event_loop(started: &mut Started, serve: bool) -> Outcome {
                 Err(RecvError::Lagged(_)) => {}
                 Err(RecvError::Closed) => break,
             },
-            changed = modes.changed() => {
+            changed = authority.changed() => {
                 if changed.is_err() {
                     break;
                 }
-                let mode = modes.borrow_and_update().clone();
-                if !matches!(mode, Mode::Autonomous | Mode::Relocalising) {
-                    say!("mode: {}", describe_mode(&mode));
+                let view = authority.borrow_and_update().clone();
+                if view.control != control {
+                    control = view.control.clone();
+                    if !matches!(control, Mode::Autonomous | Mode::Relocalising) {
+                        say!("mode: {}", describe_mode(&control));
+                    }
                 }
+                ending = !serve && view.missions_held_by.is_some();
             }
             event = mission_events.recv() => match event {
                 Ok(MissionEvent::Queued { id, mission }) => {
@@ -106,9 +116,19 @@ pub async fn event_loop(started: &mut Started, serve: bool) -> Outcome {
                     finished.insert(record.id);
                     ledger.finished(MissionReport { record, true_pose, odometry_before_fix });
                 }
+                Ok(MissionEvent::Held(record)) => {
+                    if let Some(held) = &record.held {
+                        say!(
+                            "mission {} held at step {}: {}",
+                            record.id,
+                            held.step + 1,
+                            Escaped(&held.reason)
+                        );
+                    }
+                    ledger.held(record);
+                }
                 Ok(MissionEvent::Paused { reason }) => {
                     say!("queue paused: {}", Escaped(&reason));
-                    ending |= !serve;
                 }
                 Err(RecvError::Lagged(n)) => tracing::warn!(missed = n, "mission events lagged"),
                 Err(RecvError::Closed) => break,
@@ -120,6 +140,7 @@ pub async fn event_loop(started: &mut Started, serve: bool) -> Outcome {
     while let Ok(event) = mission_events.try_recv() {
         match event {
             MissionEvent::Queued { id, mission } => ledger.queued(id, mission),
+            MissionEvent::Held(record) => ledger.held(record),
             MissionEvent::Finished(record) => {
                 say!(
                     "mission {} {}: {}",
@@ -179,6 +200,10 @@ fn print_fix(fix: &FixEvent) -> Option<bedside_runtime::pose::Pose> {
         }
         FixEvent::Failed { reason } => {
             say!("    re-localisation failed: {reason}");
+            None
+        }
+        FixEvent::Interrupted { reason } => {
+            say!("    re-localisation interrupted: {reason}");
             None
         }
         FixEvent::Started => None,

@@ -43,6 +43,11 @@ impl Ledger {
         }
     }
 
+    /// A stop held a mission: queued again, at the step it was at.
+    pub fn held(&mut self, record: MissionRecord) {
+        self.missions.insert(record.id, unfinished(record));
+    }
+
     /// A mission finished: its final record replaces what was known.
     pub fn finished(&mut self, report: MissionReport) {
         self.missions.insert(report.record.id, report);

@@ -32,7 +32,16 @@ pub async fn report(started: Started, outcome: Outcome) -> ExitCode {
         broken,
     } = outcome;
     // Read before the shutdown, whose own stop is not a fault of the run.
-    let fault = robot.watchdog.safety().fault().cloned();
+    let view = robot.authority.view();
+    let fault = view
+        .estop
+        .as_ref()
+        .map(|e| format!("emergency stop ({}) by {}", e.reason, e.by))
+        .or_else(|| {
+            view.protective
+                .as_ref()
+                .map(|p| format!("protective stop ({})", p.latch.reason))
+        });
     let shutdown = robot.shutdown().await;
     // The devices are dropped now; their backends' last frames (ODrive axes idle) go out
     // before the process can exit.
@@ -70,7 +79,7 @@ pub async fn report(started: Started, outcome: Outcome) -> ExitCode {
     say!();
     say!("{}", report::render(&missions).trim_end());
     if let Some(fault) = &fault {
-        say!("stopped on a fault: {fault}");
+        say!("stopped: {fault}");
     }
     let all_done = expected.iter().all(|id| {
         missions
@@ -97,7 +106,7 @@ struct Ending {
     /// An actor broke the run.
     broken: bool,
     motors_stopped: bool,
-    /// A fault was latched when the run ended.
+    /// An e-stop or protective stop was latched when the run ended.
     faulted: bool,
     /// Every startup mission done, none failed.
     all_done: bool,
