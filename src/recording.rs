@@ -472,7 +472,7 @@ fn lagged(events: &EventSender, n: u64, what: &str) {
 fn mission_level(event: &MissionEvent) -> Level {
     let text = serde_json::to_value(event).unwrap_or(Value::Null);
     match text.get("type").and_then(Value::as_str) {
-        Some("failed") | Some("interrupted") => Level::Warning,
+        Some("failed") | Some("interrupted") | Some("held") => Level::Warning,
         _ => Level::Info,
     }
 }

@@ -27,7 +27,6 @@ use bedside_runtime::actors::authority::{
     AuthorityHandle, AuthorityParts, AuthoritySeed, PlanGate, StopStore, spawn_authority,
 };
 use bedside_runtime::actors::condition_channel;
-use bedside_runtime::authority::{Claim, DurableStops, MotionAuthority, Restart};
 use bedside_runtime::actors::control_thread::{
     ControlThread, RealtimeConfig, SpawnError, spawn_control_thread,
 };
@@ -41,6 +40,7 @@ use bedside_runtime::actors::sampler::{
     LoopParts, SamplerChecks, SamplerConfig, SamplerHandle, sample_channel, spawn_sampler,
 };
 use bedside_runtime::actors::watchdog::{WatchdogConfig, WatchdogHandle, spawn_watchdog};
+use bedside_runtime::authority::{Claim, DurableStops, MotionAuthority, Restart};
 use bedside_runtime::joystick::JoystickMapper;
 use bedside_runtime::plausibility::{JumpLimit, StallMonitor};
 use bedside_runtime::record_tap::RecordTap;
@@ -485,10 +485,10 @@ fn open_stops(
             legacy
         }
     };
-    if !stored.held.is_empty() {
-        if let Err(e) = clear_legacy(store) {
-            tracing::warn!(error = %e, "the database's old safety rows could not be cleared");
-        }
+    if !stored.held.is_empty()
+        && let Err(e) = clear_legacy(store)
+    {
+        tracing::warn!(error = %e, "the database's old safety rows could not be cleared");
     }
     Ok((stops, Some(Box::new(file))))
 }

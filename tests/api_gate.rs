@@ -180,7 +180,10 @@ fn a_page_on_another_site_cannot_queue_stop_or_reset() {
     assert_eq!(missions, json!([]));
     let (_, status) = robot.get("/status");
     assert!(status["fault"].is_null(), "{status:#}");
-    assert!(status["stops"]["estop"].is_null(), "no e-stop latched: {status:#}");
+    assert!(
+        status["stops"]["estop"].is_null(),
+        "no e-stop latched: {status:#}"
+    );
 
     // What the API's own web app sends (same origin), JSON on every POST, works.
     let own_origin = robot.base.clone();

@@ -45,7 +45,10 @@ async fn a_box_in_the_path_stops_the_robot_short_of_it() {
         robot.watchdog.safety().fault(),
         Some(Fault::Bumper { .. })
     ));
-    assert!(robot.authority.view().protective.is_some(), "a protective stop");
+    assert!(
+        robot.authority.view().protective.is_some(),
+        "a protective stop"
+    );
 
     // Let everything come to rest, then look at where the robot is.
     tokio::time::sleep(Duration::from_secs(2)).await;
@@ -115,9 +118,15 @@ async fn a_contact_is_backed_off_at_creep_and_then_reset() {
             .expect("the recovery lease");
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
-    assert!(matches!(robot.authority.view().permit.mover, Mover::Recovery { .. }));
+    assert!(matches!(
+        robot.authority.view().permit.mover,
+        Mover::Recovery { .. }
+    ));
     let pushed = sim.true_pose().x_mm - before.x_mm;
-    assert!(pushed < 1.0, "did not push into the contact: {pushed:.1} mm");
+    assert!(
+        pushed < 1.0,
+        "did not push into the contact: {pushed:.1} mm"
+    );
     // Full reverse asked: it creeps back at the recovery speed, no faster, and no further than
     // the recovery distance however long the stick is held.
     let mut fastest = 0.0_f64;
@@ -145,10 +154,18 @@ async fn a_contact_is_backed_off_at_creep_and_then_reset() {
     );
     robot.authority.let_go(pad).await.unwrap();
     assert!(!sim.bumpers().any_closed(), "the shell is free");
-    robot.authority.reset("a test").await.expect("the cause is gone");
+    robot
+        .authority
+        .reset("a test")
+        .await
+        .expect("the cause is gone");
     tokio::time::sleep(Duration::from_secs(1)).await;
     let still = robot.missions.get(id).await.unwrap();
-    assert_eq!(still.state, MissionState::Queued, "the reset started nothing");
+    assert_eq!(
+        still.state,
+        MissionState::Queued,
+        "the reset started nothing"
+    );
     robot.shutdown().await;
 }
 
@@ -158,8 +175,33 @@ struct Log(std::sync::Arc<std::sync::Mutex<Vec<(tokio::time::Instant, Entry)>>>)
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Entry {
-    Command { stop: bool },
+    Command {
+        stop: bool,
+    },
     BumperClosed,
+    /// The watchdog's "fault latched" log line.
+    LatchLogged,
+}
+
+/// Puts the watchdog's "fault latched" log line in the log, in order with the commands.
+struct LatchLines(Log);
+
+impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for LatchLines {
+    fn on_event(&self, event: &tracing::Event<'_>, _: tracing_subscriber::layer::Context<'_, S>) {
+        struct Message(bool);
+        impl tracing::field::Visit for Message {
+            fn record_debug(&mut self, field: &tracing::field::Field, value: &dyn std::fmt::Debug) {
+                if field.name() == "message" && format!("{value:?}").contains("fault latched") {
+                    self.0 = true;
+                }
+            }
+        }
+        let mut message = Message(false);
+        event.record(&mut message);
+        if message.0 {
+            self.0.push(Entry::LatchLogged);
+        }
+    }
 }
 
 impl Log {
@@ -254,6 +296,57 @@ async fn the_motors_get_a_stop_command_the_instant_the_bumper_closes() {
         closed_at,
         "stopped {:?} after the press",
         stop_at - closed_at
+    );
+    robot.shutdown().await;
+}
+
+/// Issue 25 item 15: the stop goes out before the log line is written (a slow terminal or
+/// journal must not delay it).
+#[tokio::test(start_paused = true)]
+async fn the_stop_command_goes_out_before_the_faults_log_line() {
+    use tracing_subscriber::layer::SubscriberExt;
+    let mut config = empty_room(6000.0, 3000.0, place(800.0, 1500.0, 0.0));
+    config.sim.as_mut().unwrap().boxes = vec![BoxSettings {
+        name: "chair".into(),
+        x_min_mm: 2500.0,
+        y_min_mm: 1200.0,
+        x_max_mm: 2900.0,
+        y_max_mm: 1800.0,
+    }];
+    let log = Log::default();
+    let _logging = tracing::subscriber::set_default(
+        tracing_subscriber::registry().with(LatchLines(log.clone())),
+    );
+    let mut opened = bedside::open(&config).unwrap();
+    opened.devices.motors = Box::new(LoggedMotors(opened.devices.motors, log.clone()));
+    opened.devices.bumpers = Box::new(LoggedBumpers(opened.devices.bumpers, log.clone()));
+    let robot = bedside::Robot::start(&config, opened.devices)
+        .await
+        .unwrap();
+    let id = robot
+        .missions
+        .submit(go_to(place(5000.0, 1500.0, 0.0)))
+        .await
+        .unwrap();
+    wait_held(&robot, id).await;
+    let entries: Vec<Entry> = log.entries().into_iter().map(|(_, e)| e).collect();
+    let pressed = entries
+        .iter()
+        .position(|e| *e == Entry::BumperClosed)
+        .expect("the bumper closed");
+    let stop = pressed
+        + entries[pressed..]
+            .iter()
+            .position(|e| *e == Entry::Command { stop: true })
+            .expect("a stop after the press");
+    let logged = entries
+        .iter()
+        .position(|e| *e == Entry::LatchLogged)
+        .expect("the fault's log line");
+    assert!(
+        stop < logged,
+        "the log line came before the stop: {:?}",
+        &entries[pressed..=logged.max(stop)]
     );
     robot.shutdown().await;
 }

@@ -232,6 +232,56 @@ fn a_run_that_ends_on_a_fault_exits_3_and_lists_every_mission() {
     );
 }
 
+/// Issue 25 item 12: a box touching the robot at home latches a protective stop before the first
+/// mission starts. The run must end with exit 3 naming it — on the paused clock (`--fast`, which
+/// once busy-spun) and in real time (which once hung until a signal).
+#[test]
+fn a_stop_before_the_first_mission_ends_the_run_with_exit_3() {
+    // Home is (700, 700) facing the x = 0 wall; the body's radius is 380 mm.
+    let file = profile(
+        "[[sim.boxes]]\nname = \"box\"\nx_min_mm = 1000.0\ny_min_mm = 300.0\nx_max_mm = 1200.0\ny_max_mm = 1100.0\n",
+    );
+    let path = file.path().to_str().unwrap();
+    for args in [
+        &["run", "--fast", "--config", path][..],
+        &["run", "--config", path][..],
+    ] {
+        let started = std::time::Instant::now();
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_bedside"))
+            .args(args)
+            .env_remove("RUST_LOG")
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("bedside runs");
+        let pid = out.id();
+        // A run that hangs is killed after a minute, and the test fails on its exit code.
+        let watchdog = std::thread::spawn(move || {
+            std::thread::sleep(std::time::Duration::from_secs(60));
+            let _ = std::process::Command::new("kill")
+                .args(["-KILL", &pid.to_string()])
+                .status();
+        });
+        let out = out.wait_with_output().expect("bedside ends");
+        drop(watchdog);
+        let all = text(&out);
+        assert_eq!(
+            out.status.code(),
+            Some(3),
+            "{args:?} after {:?}: {all}",
+            started.elapsed()
+        );
+        assert!(
+            all.contains("stopped: protective stop (bumper closed"),
+            "{all}"
+        );
+        assert!(
+            all.contains("not started: still queued when the run ended"),
+            "{all}"
+        );
+    }
+}
+
 /// `bedside --help` carries the exit codes' table, every code of it.
 #[test]
 fn help_lists_every_exit_code() {

@@ -206,7 +206,10 @@ fn an_e_stop_survives_sigkill_and_a_pose_confirmation() {
 
     let second = Runtime::start("", &db);
     let status = second.get("/status").1;
-    assert_eq!(status["stops"]["estop"]["reason"], "nurse call", "{status:#}");
+    assert_eq!(
+        status["stops"]["estop"]["reason"], "nurse call",
+        "{status:#}"
+    );
     assert_eq!(status["mode"], "faulted", "{status:#}");
     assert!(
         conditions(&status).contains(&"e-stopped".to_string()),
@@ -327,7 +330,10 @@ fn a_protective_stop_survives_sigkill() {
             .as_str()
             .is_some_and(|r| r.contains("bumper"))
     });
-    assert_eq!(held["state"]["state"], "queued", "held, not failed: {held:#}");
+    assert_eq!(
+        held["state"]["state"], "queued",
+        "held, not failed: {held:#}"
+    );
     println!("before: {faulted:#}");
     first.kill_hard();
 

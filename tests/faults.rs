@@ -51,7 +51,12 @@ impl WheelCounters for FailingCounters {
 /// robot truly moved past where odometry last saw it.
 async fn drive_until_counters_fail(
     failure: Failure,
-) -> (Fault, bedside_sim::SimHandle, bedside_mission::MissionRecord, f64) {
+) -> (
+    Fault,
+    bedside_sim::SimHandle,
+    bedside_mission::MissionRecord,
+    f64,
+) {
     let config = empty_room(6000.0, 3000.0, place(800.0, 1500.0, 0.0));
     let mut opened = bedside::open(&config).unwrap();
     opened.devices.counters = Box::new(FailingCounters {
@@ -113,7 +118,11 @@ async fn counters_that_go_silent_stop_the_robot_as_stale() {
         blind_mm >= bound_mm && blind_mm <= bound_mm + 400.0 * 0.05,
         "{blind_mm:.1} mm blind after {age_ms} ms"
     );
-    assert!(record.held.is_some(), "held, not failed: {:?}", record.state);
+    assert!(
+        record.held.is_some(),
+        "held, not failed: {:?}",
+        record.state
+    );
     // Truly stopped within the bound and the wheels' own stopping distance.
     assert!(
         blind <= bound_mm + 40.0,

@@ -149,9 +149,11 @@ async fn a_uinput_gamepad_drives_the_robot_and_unplugging_it_stops_it() {
 
 async fn wait(robot: &Robot, wanted: impl Fn(&Mode) -> bool) {
     let mut views = robot.authority.subscribe();
-    let waited =
-        tokio::time::timeout(Duration::from_secs(20), views.wait_for(|v| wanted(&v.control)))
-            .await;
+    let waited = tokio::time::timeout(
+        Duration::from_secs(20),
+        views.wait_for(|v| wanted(&v.control)),
+    )
+    .await;
     assert!(
         matches!(waited, Ok(Ok(_))),
         "the mode did not change: it is {:?}, safety {:?}",

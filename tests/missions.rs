@@ -158,7 +158,11 @@ async fn a_confirmed_pose_is_where_the_next_drive_starts_from() {
     let config = room_with_places();
     let (robot, _sim) = start(&config).await;
     let told = place(1500.0, 1200.0, 45.0).pose();
-    let confirmed = robot.missions.confirm_pose(Some(told), "a test").await.unwrap();
+    let confirmed = robot
+        .missions
+        .confirm_pose(Some(told), "a test")
+        .await
+        .unwrap();
     assert_eq!(confirmed, told);
     // Applied by the time the call returns: the very next plan starts there.
     let estimate = robot.odometer.estimate();

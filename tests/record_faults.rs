@@ -130,7 +130,7 @@ async fn an_injected_fault_is_recorded_in_order_with_the_samples_around_it() {
         seqs.windows(2).all(|w| w[1] == w[0] + 1),
         "samples in order, none missing"
     );
-    // The log shows it between the drive's start and the mission's failure.
+    // The log shows it between the drive's start and the stop holding the mission.
     let log: Vec<(u64, Value)> = recording.decode("/log").expect("log");
     let line_at = |needle: &str| {
         log.iter()
@@ -140,10 +140,10 @@ async fn an_injected_fault_is_recorded_in_order_with_the_samples_around_it() {
     };
     let started = line_at("segment-started");
     let faulted = line_at("fault: bumper");
-    let failed = line_at("\"failed\"");
+    let held = line_at("\"held\"");
     assert!(
-        started < faulted && faulted <= failed,
-        "{started} {faulted} {failed}"
+        started < faulted && faulted <= held,
+        "{started} {faulted} {held}"
     );
     assert_eq!(faulted, *fault_at);
     // The bumper change is recorded before the fault it latched: switch 0 closed, at (or

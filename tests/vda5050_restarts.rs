@@ -105,7 +105,8 @@ fn kill_9_brings_connection_broken_and_the_restart_reports_the_interrupted_order
     // Issue 25 item 4: the pose known, the robot still waits for the master's stopPause.
     assert_eq!(known["paused"], true, "{known:#}");
     let mark = master.mark();
-    master.instant(json!([{"actionType": "stopPause", "actionId": "go-1", "blockingType": "HARD"}]));
+    master
+        .instant(json!([{"actionType": "stopPause", "actionId": "go-1", "blockingType": "HARD"}]));
     master.wait_after(mark, "state", WAIT, |s| {
         action_status(s, "go-1").as_deref() == Some("FINISHED") && s["paused"] == false
     });

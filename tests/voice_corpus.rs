@@ -352,7 +352,10 @@ fn a_run_that_listens_on_stdin_queues_a_spoken_fetch_and_e_stops_on_stop() {
         runtime.output()
     );
     let status = runtime.get("/status").1;
-    assert!(status["stops"]["estop"].is_null(), "no stop yet: {status:#}");
+    assert!(
+        status["stops"]["estop"].is_null(),
+        "no stop yet: {status:#}"
+    );
     assert_eq!(
         status["voice"]["heard"], "robot bring me the water",
         "{status:#}"

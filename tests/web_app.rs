@@ -201,10 +201,19 @@ fn stop_during_a_drive_latches_the_emergency_stop() {
     browser.wait_text("#now", "Stopped", WAIT);
     browser.wait_text("#stopped-help", "press Continue", WAIT);
     browser.screenshot("patient-stopped-phone");
-    // Continue: the patient's reset and resume in one (issue 25 item 10).
+    // Continue: the patient's reset and resume in one (issue 25 item 10): the mission the STOP
+    // held goes on to its end, and the patient's next request runs.
     browser.click("#continue");
     robot.wait_for("/status", WAIT, |s| {
         s["stops"]["estop"].is_null() && s["stops"]["waiting"].is_null()
+    });
+    let id = answer["id"].as_u64().unwrap();
+    robot.wait_for(&format!("/missions/{id}"), Duration::from_secs(60), |m| {
+        m["state"]["state"] == "done"
+    });
+    browser.click("button[data-item=water]");
+    robot.wait_for("/status", WAIT, |s| {
+        s["active"]["mission"]["item"] == "water"
     });
 }
 
@@ -509,4 +518,267 @@ fn the_on_screen_joystick_drives_while_lost_and_stops_when_let_go_or_closed() {
         stopped.as_millis()
     );
     browser.switch_to(&first);
+}
+
+/// What the robot says of the manual lease: who holds it (a page's id) and whether it drives.
+fn lease_of(status: &Value) -> (String, bool) {
+    let lease = &status["stops"]["lease"];
+    (
+        lease["owner"]["id"].as_str().unwrap_or("").to_string(),
+        lease["driving"] == true,
+    )
+}
+
+/// Issue 25 item 5: taking over with the on-screen joystick while a mission drives holds the
+/// mission (back to the head of the queue, at its step), it does not end it as interrupted; it
+/// never shows in History, and giving control back lets it go on to its end.
+#[test]
+fn taking_over_with_the_pad_holds_the_mission_and_giving_back_goes_on() {
+    let db = database();
+    let robot = Runtime::start("", &db.path().join("missions.db"));
+    let Some(browser) = Browser::start() else {
+        return;
+    };
+    browser.set_size(DESKTOP);
+    sign_in(&browser, &robot.base);
+    browser.goto(&format!("{}/care", robot.base));
+    browser.wait_for("a live pose", DRAWN, WAIT, |v| v[2] == json!(true));
+    let (code, answer) = robot.post(
+        "/missions",
+        Some(json!({ "mission": { "kind": "fetch", "item": "water", "from": "shelf" } })),
+    );
+    assert_eq!(code, 201, "{answer}");
+    let id = answer["id"].as_u64().unwrap();
+    robot.wait_for("/status", WAIT, |s| s["motion"]["state"] == "running");
+    browser.press("#pad", &[Finger::Drag(0, 40)]);
+    let held = robot.wait_for(&format!("/missions/{id}"), WAIT, |m| !m["held"].is_null());
+    browser.release_pointer();
+    assert_eq!(held["state"]["state"], "queued", "{held:#}");
+    assert!(
+        held["held"]["reason"]
+            .as_str()
+            .is_some_and(|r| r.contains("taken over")),
+        "{held:#}"
+    );
+    // Not in History (nothing finished), and it stays held while the joystick has control.
+    std::thread::sleep(Duration::from_millis(1000));
+    assert_eq!(browser.text("#history"), "", "History lists no mission");
+    let still = robot.get(&format!("/missions/{id}")).1;
+    assert_eq!(still["state"]["state"], "queued", "{still:#}");
+    browser.click("#give-back");
+    let done = robot.wait_for(&format!("/missions/{id}"), Duration::from_secs(60), |m| {
+        m["state"]["state"] == "done"
+    });
+    println!(
+        "figure: a mission taken over by the pad went on after the give-back: {}",
+        done["state"]["state"]
+    );
+}
+
+/// Issue 25 item 6: a second device holding the lease: this page is told "driving from another
+/// device" and drives nothing, the commands never flip between the two; it takes over only
+/// when asked (the other device then hears so), and when it lets go the robot stops.
+#[test]
+fn a_second_device_is_told_and_takes_over_only_explicitly() {
+    let db = database();
+    let robot = Runtime::start("", &db.path().join("missions.db"));
+    let Some(browser) = Browser::start() else {
+        return;
+    };
+    browser.set_size(DESKTOP);
+    sign_in(&browser, &robot.base);
+    browser.goto(&format!("{}/care", robot.base));
+    browser.wait_for("a live pose", DRAWN, WAIT, |v| v[2] == json!(true));
+    // The other device: a tablet renewing its lease at 20 Hz, slowly forward, until refused.
+    let other = std::sync::Arc::new(std::sync::Mutex::new(Vec::<(u16, Value)>::new()));
+    let stop_other = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let tablet = {
+        let (base, answers, stop) = (robot.base.clone(), other.clone(), stop_other.clone());
+        std::thread::spawn(move || {
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                let body = json!({ "forward": 0.2, "turn": 0.0, "client": "tablet-2" });
+                let answer = common::runtime::call(
+                    &base,
+                    "POST",
+                    "/manual/drive",
+                    Some(body.to_string().as_bytes()),
+                    Some(TOKEN),
+                );
+                let refused = answer.0 != 200;
+                answers.lock().unwrap().push(answer);
+                if refused {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(50));
+            }
+        })
+    };
+    robot.wait_for("/status", WAIT, |s| {
+        lease_of(s) == ("tablet-2".into(), true)
+    });
+    // This page presses: refused, told why, offered a take-over; the tablet keeps the lease.
+    browser.press(
+        "#pad",
+        &[
+            Finger::Drag(0, -80),
+            Finger::Still(Duration::from_millis(800)),
+        ],
+    );
+    browser.wait_text("#pad-state", "another device", WAIT);
+    assert!(
+        browser.run(
+            "return !document.getElementById('take-over').hidden;",
+            json!([])
+        ) == json!(true),
+        "a Take over button"
+    );
+    for _ in 0..10 {
+        let s = robot.get("/status").1;
+        assert_eq!(lease_of(&s).0, "tablet-2", "the lease flipped: {s:#}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    browser.release_pointer();
+    // Take over, explicitly: this page drives, the tablet is refused with who took over.
+    browser.click("#take-over");
+    browser.press(
+        "#pad",
+        &[
+            Finger::Drag(0, -80),
+            Finger::Still(Duration::from_millis(300)),
+        ],
+    );
+    let taken = robot.wait_for("/status", WAIT, |s| {
+        let (owner, driving) = lease_of(s);
+        driving && owner != "tablet-2"
+    });
+    tablet.join().expect("the tablet's thread");
+    let last = other
+        .lock()
+        .unwrap()
+        .last()
+        .cloned()
+        .expect("the tablet's answers");
+    assert_eq!(last.0, 409, "{last:?}");
+    assert!(
+        last.1["error"]
+            .as_str()
+            .is_some_and(|e| e.contains("took over")),
+        "{last:?}"
+    );
+    println!(
+        "figure: taken over by this page: {}",
+        taken["stops"]["lease"]
+    );
+    // Let go: the robot stops, and nobody else drives it on.
+    browser.release_pointer();
+    let stopped = time_to_stop(&robot);
+    println!(
+        "figure: the page let go to commands zero: {} ms",
+        stopped.as_millis()
+    );
+    std::thread::sleep(Duration::from_millis(400));
+    let s = robot.get("/status").1;
+    assert_eq!(s["command"]["left"], 0.0, "{s:#}");
+    stop_other.store(true, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// Issue 25 item 7: with the bumper closed against a box, the page says how to recover; the pad
+/// backs the robot off the contact (only away from it, at creep speed); once free, Reset works.
+#[test]
+fn a_pressed_bumper_is_backed_off_with_the_pad_and_then_reset() {
+    let db = database();
+    // A box across the way from home (700, 700) to the fridge (700, 1700).
+    let boxed = "[[sim.boxes]]\nname = \"chair\"\nx_min_mm = 300.0\ny_min_mm = 1250.0\nx_max_mm = 1100.0\ny_max_mm = 1400.0\n";
+    let robot = Runtime::start(boxed, &db.path().join("missions.db"));
+    let Some(browser) = Browser::start() else {
+        return;
+    };
+    browser.set_size(DESKTOP);
+    sign_in(&browser, &robot.base);
+    browser.goto(&format!("{}/care", robot.base));
+    browser.wait_for("a live pose", DRAWN, WAIT, |v| v[2] == json!(true));
+    let (code, answer) = robot.post(
+        "/missions",
+        Some(json!({ "mission": { "kind": "go-to", "place": "fridge" } })),
+    );
+    assert_eq!(code, 201, "{answer}");
+    robot.wait_for("/status", WAIT, |s| s["fault"]["fault"] == "bumper");
+    browser.wait_text("#banner", "drag away from the contact", WAIT);
+    browser.wait_text("#pad-state", "Contact", WAIT);
+    browser.screenshot("care-bumper-desktop");
+    let pressed_at = robot.get("/status").1["pose"]["y_mm"].as_f64().unwrap();
+    // Drag down (reverse): the robot backs off, slowly.
+    browser.press(
+        "#pad",
+        &[
+            Finger::Drag(0, 100),
+            Finger::Still(Duration::from_millis(2500)),
+        ],
+    );
+    browser.wait_text("#pad-state", "Backing off", WAIT);
+    let mut fastest = 0.0_f64;
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_millis(2000) {
+        let s = robot.get("/status").1;
+        let v = &s["wheel_speed_mm_s"];
+        fastest = fastest
+            .max(v["left"].as_f64().unwrap().abs())
+            .max(v["right"].as_f64().unwrap().abs());
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    browser.release_pointer();
+    time_to_stop(&robot);
+    let s = robot.get("/status").1;
+    let backed = pressed_at - s["pose"]["y_mm"].as_f64().unwrap();
+    println!(
+        "figure: backed off the contact {backed:.0} mm at up to {fastest:.0} mm/s (wheel speed from two samples)"
+    );
+    assert!(backed > 20.0, "backed off {backed:.0} mm: {s:#}");
+    // Two samples' count difference quantises the speed to one pulse per period (40 mm/s here):
+    // the creep's 50 mm/s reads as at most 80.
+    assert!(fastest <= 80.0 + 1e-9, "{fastest} mm/s");
+    assert_eq!(
+        s["fault"]["fault"], "bumper",
+        "still latched until reset: {s:#}"
+    );
+    browser.click("#reset");
+    browser.wait_text("#reset-result", "reset", WAIT);
+    let s = robot.wait_for("/status", WAIT, |s| s["stops"]["protective"].is_null());
+    assert!(
+        !s["stops"]["waiting"].is_null(),
+        "nothing moves until a resume: {s:#}"
+    );
+}
+
+/// Issue 25 item 1: on the sign-in screen (a token is set, the device not signed in), STOP
+/// works: the e-stop latches, and the page says so.
+#[test]
+fn stop_on_the_sign_in_screen_latches_the_emergency_stop() {
+    let db = database();
+    let robot = Runtime::start("", &db.path().join("missions.db"));
+    let Some(browser) = Browser::start() else {
+        return;
+    };
+    browser.set_size(PHONE);
+    let (code, answer) = robot.post(
+        "/missions",
+        Some(json!({ "mission": { "kind": "go-to", "place": "door" } })),
+    );
+    assert_eq!(code, 201, "{answer}");
+    robot.wait_for("/status", WAIT, |s| s["motion"]["state"] == "running");
+    browser.goto(&format!("{}/", robot.base));
+    browser.wait_for(
+        "the sign-in form",
+        "return !document.getElementById('login').hidden;",
+        WAIT,
+        |v| v == &json!(true),
+    );
+    browser.click("#stop");
+    let status = robot.wait_for("/status", WAIT, |s| !s["stops"]["estop"].is_null());
+    assert_eq!(
+        status["stops"]["estop"]["by"], "the patient's screen",
+        "{status:#}"
+    );
+    browser.wait_text("#banner", "Stopped", WAIT);
+    time_to_stop(&robot);
 }

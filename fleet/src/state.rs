@@ -117,9 +117,7 @@ pub fn fault_error(fault: &Fault) -> Error {
         Fault::StaleSamples { age_ms, .. } => {
             ("staleSamples", vec![Reference::new("ageMs", age_ms)])
         }
-        Fault::BlindTravel { gap_ms, .. } => {
-            ("blindTravel", vec![Reference::new("gapMs", gap_ms)])
-        }
+        Fault::BlindTravel { gap_ms, .. } => ("blindTravel", vec![Reference::new("gapMs", gap_ms)]),
         Fault::EncoderStall { wheel, .. } => ("encoderStall", vec![Reference::new("wheel", wheel)]),
         Fault::CounterJump { wheel, .. } => ("counterJump", vec![Reference::new("wheel", wheel)]),
         Fault::Overrun { .. } => ("controlOverrun", vec![]),
@@ -382,8 +380,14 @@ mod tests {
             estop: estop.map(str::to_string),
             ..status()
         };
-        assert_eq!(safety_state(&with(Some(bumper.clone()), None)).e_stop, EStop::Autoack);
-        assert_eq!(safety_state(&with(None, Some("nurse"))).e_stop, EStop::Remote);
+        assert_eq!(
+            safety_state(&with(Some(bumper.clone()), None)).e_stop,
+            EStop::Autoack
+        );
+        assert_eq!(
+            safety_state(&with(None, Some("nurse"))).e_stop,
+            EStop::Remote
+        );
         assert_eq!(
             safety_state(&with(Some(bumper.clone()), Some("nurse"))).e_stop,
             EStop::Remote

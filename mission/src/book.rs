@@ -230,10 +230,12 @@ mod tests {
         });
         book.push(held);
         assert_eq!(book.next_queued(), Some(MissionId(2)));
-        book.get_mut(MissionId(2)).unwrap().set_state(MissionState::Active {
-            step: 2,
-            description: "drive to bedside".into(),
-        });
+        book.get_mut(MissionId(2))
+            .unwrap()
+            .set_state(MissionState::Active {
+                step: 2,
+                description: "drive to bedside".into(),
+            });
         assert_eq!(book.get(MissionId(2)).unwrap().held, None);
         assert_eq!(book.next_queued(), Some(MissionId(1)));
     }

@@ -271,8 +271,10 @@ impl QueueActor {
                     Err(broadcast::error::RecvError::Closed) => fixes_open = false,
                 },
                 _ = heartbeat.tick(), if running => {
+                    // A store that cannot take the heartbeat cannot take the mission's next
+                    // step either: stop now, not at the step (a full disk, say).
                     if let Err(e) = self.store.run(MissionStore::heartbeat).await {
-                        tracing::warn!(error = %e, "heartbeat not stored");
+                        self.store_failed(&e).await;
                     }
                 }
             }
@@ -464,10 +466,9 @@ impl QueueActor {
                 && (e.pose.y_mm - pose.y_mm).abs() < 1e-6
                 && wrap_angle(e.pose.heading_rad - pose.heading_rad).abs() < 1e-9
         };
-        let applied =
-            tokio::time::timeout(Duration::from_secs(1), estimate.wait_for(|e| fixed(e)))
-                .await
-                .is_ok_and(|r| r.is_ok());
+        let applied = tokio::time::timeout(Duration::from_secs(1), estimate.wait_for(|e| fixed(e)))
+            .await
+            .is_ok_and(|r| r.is_ok());
         if !applied {
             return Err(MissionError::Stopped);
         }

@@ -56,7 +56,10 @@ impl StopFile {
             .truncate(false)
             .open(path)
             .map_err(|e| context(e, "cannot open"))?;
-        let len = file.metadata().map_err(|e| context(e, "cannot stat"))?.len();
+        let len = file
+            .metadata()
+            .map_err(|e| context(e, "cannot stat"))?
+            .len();
         if !existed || len == 0 {
             file.write_all(&vec![0; 2 * SLOT])
                 .and_then(|()| file.sync_all())

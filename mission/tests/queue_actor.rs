@@ -23,8 +23,8 @@ use bedside_runtime::pose::Pose;
 use bedside_runtime::settings::{PlaceSettings, Places, RoomBounds, RoomSettings};
 use std::path::Path;
 use std::sync::Arc;
-use std::time::Duration;
 use std::sync::Mutex;
+use std::time::Duration;
 use tokio::sync::{broadcast, mpsc, oneshot, watch};
 use tokio::task::JoinHandle;
 
@@ -420,7 +420,10 @@ async fn a_failed_drive_fails_the_mission_and_pauses_the_queue() {
         panic!("paused after a failure");
     };
     assert!(reason.contains("mission #1 failed"), "{reason}");
-    assert!(rig.authority.view().pause.is_some(), "a pause, kept across a restart");
+    assert!(
+        rig.authority.view().pause.is_some(),
+        "a pause, kept across a restart"
+    );
     assert!(rig.stays_still().await, "the next mission waits");
     assert_eq!(rig.state_of(second).await, MissionState::Queued);
     rig.authority.resume().unwrap();
@@ -479,10 +482,13 @@ async fn a_stop_holds_the_mission_at_its_step_and_a_resume_goes_on_from_there() 
     ));
     reply.send(arrived()).unwrap();
     rig.wait_state(id, |s| *s == MissionState::Done).await;
-    assert_eq!(rig.state_of(urgent.id).await, MissionState::Active {
-        step: 0,
-        description: "drive to door (2500.0 mm, 500.0 mm, 0.00°)".into()
-    });
+    assert_eq!(
+        rig.state_of(urgent.id).await,
+        MissionState::Active {
+            step: 0,
+            description: "drive to door (2500.0 mm, 500.0 mm, 0.00°)".into()
+        }
+    );
 }
 
 /// A fault under a drive is a stop too: held, not failed.

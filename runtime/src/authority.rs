@@ -50,7 +50,7 @@ impl std::fmt::Display for Owner {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Owner::Gamepad => f.write_str("the gamepad"),
-            Owner::Screen(id) => write!(f, "the on-screen joystick of another device ({id})"),
+            Owner::Screen(id) => write!(f, "the on-screen joystick of a device ({id})"),
             Owner::Remote(name) => write!(f, "{name}"),
         }
     }
@@ -155,10 +155,16 @@ pub enum Mover {
     /// The home fix a person asked for ("at home now"): the relocaliser's turns.
     Fix,
     /// The lease holder, with the dead-man held.
-    Manual { owner: Owner },
+    Manual {
+        owner: Owner,
+    },
     /// The lease holder backing away from a bumper contact under a protective stop: straight,
     /// `away`, at creep speed, for a bounded distance per protective stop (`stop`).
-    Recovery { owner: Owner, away: Away, stop: u64 },
+    Recovery {
+        owner: Owner,
+        away: Away,
+        stop: u64,
+    },
 }
 
 /// What a request to the motion stage claims to be.
@@ -217,7 +223,10 @@ impl Permit {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Event {
     /// Someone pressed an e-stop (STOP on a screen, `bedside estop`, a spoken "stop", …).
-    EStop { reason: String, by: String },
+    EStop {
+        reason: String,
+        by: String,
+    },
     /// The robot stopped itself: the watchdog latched a fault, the store cannot write.
     Protective {
         reason: String,
@@ -227,7 +236,10 @@ pub enum Event {
         contact: Option<Option<Away>>,
     },
     /// Hold the missions: a controlled stop now.
-    Pause { reason: String, by: String },
+    Pause {
+        reason: String,
+        by: String,
+    },
     /// A person says "go on". `protective_clear`: the watchdog found no cause of its latch
     /// present (its reset succeeded), or none is latched there.
     Resume {
@@ -240,22 +252,37 @@ pub enum Event {
         protective_clear: Result<(), String>,
     },
     /// A dead-man pressed: take (or, with `take_over`, take over) the manual lease and drive.
-    Press { owner: Owner, take_over: bool },
+    Press {
+        owner: Owner,
+        take_over: bool,
+    },
     /// A dead-man let go (a page's lease ran out, a gamepad unplugged).
-    LetGo { owner: Owner },
+    LetGo {
+        owner: Owner,
+    },
     /// Give control back to the missions (and arm them: the person means "go on").
-    GiveBack { by: String },
+    GiveBack {
+        by: String,
+    },
     /// "At home now": re-localise against the home corner.
-    AtHome { by: String },
+    AtHome {
+        by: String,
+    },
     FixStarted,
     FixSucceeded,
-    FixFailed { reason: String },
+    FixFailed {
+        reason: String,
+    },
     /// A stop ended a fix before it decided: the pose stays as it was.
     FixInterrupted,
     /// Someone confirmed the pose (a caregiver, the fleet's `initPosition`).
-    PoseConfirmed { by: String },
+    PoseConfirmed {
+        by: String,
+    },
     /// A mission failed: the queue pauses until a person resumes.
-    MissionFailed { reason: String },
+    MissionFailed {
+        reason: String,
+    },
 }
 
 /// Why an event was refused. Each names what to do instead.
@@ -267,8 +294,11 @@ pub enum Refused {
     CausePresent(String),
     #[error("position unknown ({0}): confirm the pose or re-localise at home first")]
     PositionUnknown(String),
-    #[error("driving from another device: {0} holds the joystick (take over to drive from here)")]
+    #[error("driving from another device: {0} has the lease (take over to drive from here)")]
     LeaseHeld(Owner),
+    /// Asked by a holder whose lease another took over: told who.
+    #[error("{0} took over the joystick (take over again to drive from here)")]
+    TakenOver(Owner),
     #[error("this joystick does not hold the lease{}", .0.as_ref().map(|o| format!(": {o} took over")).unwrap_or_default())]
     NotLeaseHolder(Option<Owner>),
     #[error("{0}")]
@@ -306,6 +336,9 @@ pub struct Lease {
     pub owner: Owner,
     /// The dead-man is held, pressed since the last stop.
     pub driving: bool,
+    /// Whose lease this one took over, if it did: that holder is told so when it asks again.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub took_over_from: Option<Owner>,
 }
 
 /// The authority. See the module documentation for the rules.
@@ -574,7 +607,9 @@ impl MotionAuthority {
                 match &mut self.lease {
                     Some(lease) if lease.owner == owner => lease.driving = false,
                     other => {
-                        return Err(Refused::NotLeaseHolder(other.as_ref().map(|l| l.owner.clone())));
+                        return Err(Refused::NotLeaseHolder(
+                            other.as_ref().map(|l| l.owner.clone()),
+                        ));
                     }
                 }
                 (StopStyle::Now, format!("{owner} let go"), Vec::new())
@@ -639,13 +674,21 @@ impl MotionAuthority {
             Event::FixInterrupted => {
                 self.fixing = false;
                 self.person_fix = false;
-                (StopStyle::Now, "re-localisation interrupted".into(), Vec::new())
+                (
+                    StopStyle::Now,
+                    "re-localisation interrupted".into(),
+                    Vec::new(),
+                )
             }
             Event::PoseConfirmed { by } => {
                 self.pose = PoseTrust::Trusted {
                     by: format!("confirmed by {by}"),
                 };
-                (StopStyle::Now, format!("pose confirmed by {by}"), Vec::new())
+                (
+                    StopStyle::Now,
+                    format!("pose confirmed by {by}"),
+                    Vec::new(),
+                )
             }
             Event::MissionFailed { reason } => {
                 self.disarm(&reason);
@@ -704,8 +747,17 @@ impl MotionAuthority {
             && !take_over
             && owner != Owner::Gamepad
         {
-            return Err(Refused::LeaseHeld(lease.owner.clone()));
+            return Err(if lease.took_over_from.as_ref() == Some(&owner) {
+                Refused::TakenOver(lease.owner.clone())
+            } else {
+                Refused::LeaseHeld(lease.owner.clone())
+            });
         }
+        let took_over_from = self
+            .lease
+            .as_ref()
+            .filter(|l| l.driving && l.owner != owner)
+            .map(|l| l.owner.clone());
         if !self.manual {
             self.manual = true;
             self.disarm(&format!("taken over by {owner}"));
@@ -715,6 +767,7 @@ impl MotionAuthority {
         self.lease = Some(Lease {
             owner,
             driving: true,
+            took_over_from,
         });
         Ok(())
     }
@@ -723,10 +776,11 @@ impl MotionAuthority {
     /// lets it drive).
     pub fn may_steer(&self, owner: &Owner) -> Result<(), Refused> {
         match (&self.lease, &self.permit.mover) {
-            (
-                Some(lease),
-                Mover::Manual { owner: o } | Mover::Recovery { owner: o, .. },
-            ) if lease.driving && &lease.owner == owner && o == owner => Ok(()),
+            (Some(lease), Mover::Manual { owner: o } | Mover::Recovery { owner: o, .. })
+                if lease.driving && &lease.owner == owner && o == owner =>
+            {
+                Ok(())
+            }
             (Some(lease), _) if &lease.owner != owner => {
                 Err(Refused::NotLeaseHolder(Some(lease.owner.clone())))
             }

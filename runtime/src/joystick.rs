@@ -215,24 +215,12 @@ mod tests {
         };
         assert!(left_mm_s > right_mm_s, "{left_mm_s} {right_mm_s}");
         let press = |button, pressed| JoystickEvent::Button { button, pressed };
-        assert_eq!(
-            m.on(press(311, true)),
-            Some(JoystickIntent::Press)
-        );
-        assert_eq!(
-            m.on(press(311, false)),
-            Some(JoystickIntent::LetGo)
-        );
-        assert_eq!(
-            m.on(press(304, true)),
-            Some(JoystickIntent::AtHome)
-        );
+        assert_eq!(m.on(press(311, true)), Some(JoystickIntent::Press));
+        assert_eq!(m.on(press(311, false)), Some(JoystickIntent::LetGo));
+        assert_eq!(m.on(press(304, true)), Some(JoystickIntent::AtHome));
         assert_eq!(m.on(press(304, false)), None);
         assert_eq!(m.on(press(307, true)), Some(JoystickIntent::Reset));
-        assert_eq!(
-            m.on(press(305, true)),
-            Some(JoystickIntent::GiveBack)
-        );
+        assert_eq!(m.on(press(305, true)), Some(JoystickIntent::GiveBack));
         assert_eq!(m.on(press(999, true)), None);
         assert_eq!(
             m.on(JoystickEvent::Axis {

@@ -253,7 +253,11 @@ impl World {
             .missions
             .iter()
             .position(|m| *m == MissionState::Held)
-            .or_else(|| self.missions.iter().position(|m| *m == MissionState::Queued));
+            .or_else(|| {
+                self.missions
+                    .iter()
+                    .position(|m| *m == MissionState::Queued)
+            });
         if let Some(i) = next {
             self.missions[i] = MissionState::Active { valid: true };
         }
@@ -353,8 +357,7 @@ impl World {
         let mut moving = Vec::new();
         if self
             .missions
-            .iter()
-            .any(|m| *m == MissionState::Active { valid: true })
+            .contains(&MissionState::Active { valid: true })
             && permit.allows(Claim::MissionPlan, permit.epoch)
         {
             moving.push("missions");
@@ -373,16 +376,34 @@ impl World {
         let permit = self.permit();
         let context = || format!("after {step:?} from {before:#?}\nto {self:#?}");
         // 2. At most one source of motion.
-        assert!(moving.len() <= 1, "two sources move: {moving:?}; {}", context());
+        assert!(
+            moving.len() <= 1,
+            "two sources move: {moving:?}; {}",
+            context()
+        );
         // 1. Stops hold until a person lets go of them.
         if moving.contains(&"missions") {
-            assert!(!self.blocks.missions, "a mission moves before a resume; {}", context());
+            assert!(
+                !self.blocks.missions,
+                "a mission moves before a resume; {}",
+                context()
+            );
             assert!(self.authority.estop().is_none() && self.authority.protective().is_none());
-            assert!(self.authority.pause().is_none(), "a mission moves while paused");
+            assert!(
+                self.authority.pause().is_none(),
+                "a mission moves while paused"
+            );
         }
         if moving.contains(&"manual") {
-            assert!(!self.blocks.manual, "a setpoint moves before a fresh press; {}", context());
-            assert!(self.authority.estop().is_none(), "manual motion under an e-stop");
+            assert!(
+                !self.blocks.manual,
+                "a setpoint moves before a fresh press; {}",
+                context()
+            );
+            assert!(
+                self.authority.estop().is_none(),
+                "manual motion under an e-stop"
+            );
             if self.authority.protective().is_some() {
                 assert!(
                     matches!(permit.mover, Mover::Recovery { .. }),
@@ -401,19 +422,38 @@ impl World {
                     now,
                     MissionState::Queued | MissionState::Held | MissionState::Active { .. }
                 ) && *was != *now;
-                assert!(!finished_by_it, "{event:?} finished a mission; {}", context());
+                assert!(
+                    !finished_by_it,
+                    "{event:?} finished a mission; {}",
+                    context()
+                );
             }
         }
         let _ = self.missions.iter().filter(|m| m.waiting()).count();
     }
 
-    /// The state without the authority's counters: what decides every later event.
-    fn key(&self) -> World {
-        World {
-            authority: self.authority.without_counters(),
-            ..self.clone()
-        }
+    /// The state without the authority's counters — what decides every later event — as a
+    /// 64-bit fingerprint (a collision among a few hundred thousand states has odds of about
+    /// one in 10⁹, and would only leave a state unexplored).
+    fn key(&self) -> u64 {
+        use std::hash::{Hash, Hasher};
+        let mut h = std::collections::hash_map::DefaultHasher::new();
+        self.authority.without_counters().hash(&mut h);
+        self.missions.hash(&mut h);
+        self.accepted.hash(&mut h);
+        self.setpoint.hash(&mut h);
+        self.bumper.hash(&mut h);
+        self.blocks.hash(&mut h);
+        h.finish()
     }
+}
+
+/// The states worth showing the exploration reached (kept whole; the rest only as fingerprints).
+fn interesting(w: &World) -> bool {
+    matches!(w.authority.permit().mover, Mover::Recovery { .. })
+        || w.missions.contains(&MissionState::Held)
+        || !w.moving().is_empty()
+        || (w.authority.estop().is_some() && w.authority.pause().is_some())
 }
 
 #[test]
@@ -434,7 +474,8 @@ fn every_reachable_state_keeps_the_stop_contract() {
         )
     };
     let mut frontier: VecDeque<World> = VecDeque::new();
-    let mut seen: HashSet<World> = HashSet::new();
+    let mut seen: HashSet<u64> = HashSet::new();
+    let mut reached: Vec<World> = Vec::new();
     for world in [first, restarted(DurableStops::default())] {
         seen.insert(world.key());
         frontier.push_back(world);
@@ -449,6 +490,9 @@ fn every_reachable_state_keeps_the_stop_contract() {
             transitions += 1;
             deepest_missions = deepest_missions.max(next.accepted);
             if seen.insert(next.key()) {
+                if interesting(&next) {
+                    reached.push(next.clone());
+                }
                 frontier.push_back(next);
             }
         }
@@ -461,11 +505,16 @@ fn every_reachable_state_keeps_the_stop_contract() {
     );
     // The exploration reached the states the contract is about (a model that never got there
     // would pass by saying nothing).
-    let reached = |wanted: fn(&World) -> bool| seen.iter().any(wanted);
-    assert!(reached(|w| matches!(w.authority.permit().mover, Mover::Recovery { .. })));
+    let reached = |wanted: fn(&World) -> bool| reached.iter().any(wanted);
+    assert!(reached(|w| matches!(
+        w.authority.permit().mover,
+        Mover::Recovery { .. }
+    )));
     assert!(reached(|w| w.missions.contains(&MissionState::Held)));
     assert!(reached(|w| w.moving() == ["manual"]));
     assert!(reached(|w| w.moving() == ["missions"]));
-    assert!(reached(|w| w.authority.estop().is_some() && w.authority.pause().is_some()));
+    assert!(reached(
+        |w| w.authority.estop().is_some() && w.authority.pause().is_some()
+    ));
     assert!(seen.len() > 1_000, "only {} states", seen.len());
 }

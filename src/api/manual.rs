@@ -60,10 +60,7 @@ pub struct StopBody {
 /// The lease's owner a request names: printable ASCII, at most [`MAX_CLIENT_CHARS`].
 fn owner(client: Option<String>) -> Result<Owner, ApiError> {
     let id = client.unwrap_or_else(|| "api".into());
-    if id.is_empty()
-        || id.len() > MAX_CLIENT_CHARS
-        || !id.bytes().all(|b| b.is_ascii_graphic())
-    {
+    if id.is_empty() || id.len() > MAX_CLIENT_CHARS || !id.bytes().all(|b| b.is_ascii_graphic()) {
         return Err(ApiError::new(
             StatusCode::UNPROCESSABLE_ENTITY,
             format!(

@@ -59,7 +59,10 @@ pub const DEFAULT_TEXT: &[(&str, &str)] = &[
         "The robot is stopped and will not move. When it is safe, press Continue.",
     ),
     ("continue", "Continue"),
-    ("stop_failed", "STOP did not reach the robot ({error}). Press it again, or hold the robot back by hand."),
+    (
+        "stop_failed",
+        "STOP did not reach the robot ({error}). Press it again, or hold the robot back by hand.",
+    ),
     ("bumped", "The robot touched something and stopped"),
     (
         "bumped_help",
@@ -68,7 +71,10 @@ pub const DEFAULT_TEXT: &[(&str, &str)] = &[
     ("halted", "The robot stopped itself"),
     ("paused_help", "Press Continue when the robot may go on."),
     ("waiting", "Waiting to go on"),
-    ("waiting_help", "The robot waits for someone to say it may go on. Press Continue when it may."),
+    (
+        "waiting_help",
+        "The robot waits for someone to say it may go on. Press Continue when it may.",
+    ),
     ("bring", "Bring {item}"),
     ("go_home", "Go home"),
     ("urgent", "Urgent"),

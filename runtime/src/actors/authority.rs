@@ -642,10 +642,12 @@ impl AuthorityActor {
             .await;
     }
 
-
     /// A resume or a reset: tried first as if the watchdog's latch could be cleared, so that a
     /// refusal for another reason (an e-stop, the pose) leaves the watchdog latched.
-    async fn clearing(&mut self, make: impl Fn(Result<(), String>) -> Event) -> Result<(), AuthorityError> {
+    async fn clearing(
+        &mut self,
+        make: impl Fn(Result<(), String>) -> Event,
+    ) -> Result<(), AuthorityError> {
         let mut trial = self.machine.clone();
         trial.on(make(Ok(())), now_ms())?;
         let clear = if self.machine.protective().is_some() {

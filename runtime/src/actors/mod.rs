@@ -16,9 +16,9 @@
 //! its own ([`control_thread`]); the channels are the same either way. The watchdog does not
 //! wake for each sample: it checks the latest one when it would be stale.
 
+pub mod authority;
 pub mod control_thread;
 pub mod floor;
-pub mod authority;
 pub mod motion;
 pub mod navigator;
 pub mod odometer;
@@ -136,9 +136,14 @@ impl FaultReporter {
     /// Reports a fault. Never waits: if the watchdog's inbox is full, faults are already
     /// pending there and the robot is stopping; this one is logged.
     pub fn report(&self, fault: Fault) {
-        tracing::error!(%fault, "fault reported");
-        if let Err(e) = self.tx.try_send(fault) {
-            tracing::error!(error = %e, "watchdog inbox unavailable; fault only logged");
+        // To the watchdog first (it stops the motors), the log line after: writing a line can
+        // block on a slow terminal or journal, and the stop must not wait for it.
+        let text = fault.to_string();
+        match self.tx.try_send(fault) {
+            Ok(()) => tracing::error!(fault = %text, "fault reported"),
+            Err(e) => {
+                tracing::error!(fault = %text, error = %e, "watchdog inbox unavailable; fault only logged")
+            }
         }
     }
 }

@@ -27,7 +27,7 @@
 
 use super::{Condition, Fault, FaultReporter, Safety, Sample};
 use crate::authority::{Away, Claim, Mover, Permit, StopStyle};
-use crate::controller::{ControllerConfig, SegmentController, SegmentOutcome, Step};
+use crate::controller::{ControllerConfig, Phase, SegmentController, SegmentOutcome, Step};
 use crate::hal::{DriveCommand, WheelMotors};
 use crate::manual::ManualController;
 use crate::planner::{Plan, Segment};
@@ -806,6 +806,13 @@ impl MotionActor {
                 finished: matches!(step, Step::Finished(_)),
             });
             match step {
+                // A controlled stop is over once the ramp has braked to creep speed: the robot
+                // stands there, with no correction moves to a target it no longer has.
+                Step::Drive(_)
+                    if active.revoked.is_some() && active.controller.phase() != Phase::Ramp =>
+                {
+                    return Ok(Progress::Complete);
+                }
                 Step::Drive(command) => {
                     self.write(command).await?;
                     return Ok(Progress::Running);

@@ -9,10 +9,10 @@
 
 use crate::actors::authority::PlanGate;
 use crate::actors::motion::{MotionError, PlanOutcome};
-use crate::authority::Claim;
 use crate::actors::odometer::OdometerHandle;
 use crate::arrival::Tolerance;
 use crate::arrival::{Arrival, misses};
+use crate::authority::Claim;
 use crate::geometry::Geometry;
 use crate::planner::{self, Goal, PlanOptions};
 

@@ -140,9 +140,13 @@ pub enum FixEvent {
     Started,
     Succeeded(FixReport),
     /// No fix: the robot is lost.
-    Failed { reason: String },
+    Failed {
+        reason: String,
+    },
     /// A stop ended the fix before it could decide: the pose is what it was.
-    Interrupted { reason: String },
+    Interrupted {
+        reason: String,
+    },
 }
 
 /// What the fix is checked against.
@@ -299,7 +303,9 @@ async fn turn_to(navigator: &Navigator, heading_rad: f64) -> Result<(), FixError
         .await
         .map(|_| ())
         .map_err(|e: MotionError| match e {
-            MotionError::Revoked(why) | MotionError::NotPermitted(why) => FixError::Interrupted(why),
+            MotionError::Revoked(why) | MotionError::NotPermitted(why) => {
+                FixError::Interrupted(why)
+            }
             e => FixError::Turn(e.to_string()),
         })
 }

@@ -243,8 +243,9 @@ pub fn spawn_watchdog(
     let watched = bumper_watch.clone();
     let bounds = config.stale;
     let task = tokio::spawn(async move {
-        // The stop goes out first (the motion stage and the authority watch this), the log line
-        // after.
+        // The stop goes out first (the motion stage and the authority watch this); its log line
+        // is written once they have had their turn (`log_after_the_stop`): writing a line can
+        // block on a slow terminal or journal, and the stop must not wait for it.
         let latch = |fault: Fault| {
             let latched = safety_tx.send_if_modified(|safety| {
                 if matches!(safety, Safety::Clear) {
@@ -257,6 +258,10 @@ pub fn spawn_watchdog(
                     false
                 }
             });
+            (latched, fault)
+        };
+        let log_after_the_stop = |(latched, fault): (bool, Fault)| async move {
+            tokio::task::yield_now().await;
             if latched {
                 tracing::error!(%fault, "fault latched: stopping");
             } else {
@@ -266,15 +271,16 @@ pub fn spawn_watchdog(
         let mut bumper_state = match bumpers.state().await {
             Ok(state) => state,
             Err(error) => {
-                latch(Fault::Backend(error));
+                log_after_the_stop(latch(Fault::Backend(error))).await;
                 BumperState::default()
             }
         };
         watched.read(bumper_state);
         if bumper_state.any_closed() {
-            latch(Fault::Bumper {
+            log_after_the_stop(latch(Fault::Bumper {
                 switches: bumper_state,
-            });
+            }))
+            .await;
         }
         let started = Instant::now();
         let latest = || *samples.borrow();
@@ -293,20 +299,21 @@ pub fn spawn_watchdog(
                 Some(change) = changes.next(), if !bumpers_failed => match change {
                     Ok(state) => {
                         bumper_state = state;
-                        if state.any_closed() {
-                            latch(Fault::Bumper { switches: state });
-                        }
+                        // Told before the fault it latches (the recorder's order); no I/O.
                         watched.read(state);
+                        if state.any_closed() {
+                            log_after_the_stop(latch(Fault::Bumper { switches: state })).await;
+                        }
                     }
                     Err(error) => {
                         // A broken bumper backend is a fault; stop polling it so a dead device
                         // cannot spin this loop.
                         bumpers_failed = true;
-                        latch(Fault::Backend(error));
+                        log_after_the_stop(latch(Fault::Backend(error))).await;
                     }
                 },
                 fault = fault_rx.recv() => match fault {
-                    Some(fault) => latch(fault),
+                    Some(fault) => log_after_the_stop(latch(fault)).await,
                     None => break,
                 },
                 () = &mut stale_check => {
@@ -324,7 +331,7 @@ pub fn spawn_watchdog(
                             stale_check.as_mut().reset(now + bounds.period);
                         }
                         Staleness::Stale(fault) => {
-                            latch(fault);
+                            log_after_the_stop(latch(fault)).await;
                             // Re-armed a bound later, so a dead sampler does not spin this loop.
                             stale_check.as_mut().reset(now + bounds.silent_after);
                         }
@@ -548,7 +555,10 @@ mod tests {
             .wait_for(|s| s.fault().is_some())
             .await
             .expect("watchdog running");
-        assert!(matches!(watchdog.safety().fault(), Some(Fault::StaleSamples { .. })));
+        assert!(matches!(
+            watchdog.safety().fault(),
+            Some(Fault::StaleSamples { .. })
+        ));
     }
 
     /// A sample after a gap in which the robot went past its blind bound (the loop could not
@@ -560,11 +570,17 @@ mod tests {
         let late = sample(2, t0, Duration::from_millis(400), SPEED);
         let verdict = judge(Some(late), t0, t0, Duration::ZERO, &b);
         assert!(
-            matches!(verdict, Staleness::Stale(Fault::BlindTravel { gap_ms: 400, .. })),
+            matches!(
+                verdict,
+                Staleness::Stale(Fault::BlindTravel { gap_ms: 400, .. })
+            ),
             "{verdict:?}"
         );
         let fine = sample(2, t0, Duration::from_millis(200), SPEED);
-        assert_eq!(judge(Some(fine), t0, t0, Duration::ZERO, &b), Staleness::Fresh);
+        assert_eq!(
+            judge(Some(fine), t0, t0, Duration::ZERO, &b),
+            Staleness::Fresh
+        );
     }
 
     /// Issue 25 item 11: the watchdog tells its own late wake (the process was held up) from
@@ -612,7 +628,11 @@ mod tests {
         let t0 = Instant::now();
         let at = |speed| b.allowance(&sample(1, t0, PERIOD, speed));
         assert_eq!(at(200.0), Duration::from_millis(250));
-        assert_eq!(at(10_000.0), Duration::from_millis(100), "never below the floor");
+        assert_eq!(
+            at(10_000.0),
+            Duration::from_millis(100),
+            "never below the floor"
+        );
         assert_eq!(at(0.0), Duration::from_secs(1));
         assert_eq!(at(f64::NAN), Duration::from_secs(1));
         assert_eq!(stale_at(None, t0, &b), t0 + Duration::from_secs(1));

@@ -126,7 +126,10 @@ fn a_protective_stop_needs_its_cause_gone_and_a_person() {
             protective_clear: Err("bumper closed (switches [0])".into()),
         },
     );
-    assert!(matches!(refused, Err(Refused::CausePresent(_))), "{refused:?}");
+    assert!(
+        matches!(refused, Err(Refused::CausePresent(_))),
+        "{refused:?}"
+    );
     assert!(a.protective().is_some());
     resume(&mut a).unwrap();
     assert!(a.protective().is_none());
@@ -160,7 +163,11 @@ fn stops_survive_a_restart_and_a_restart_waits_for_a_person() {
         "the pose is unknown after the robot had moved"
     );
     on(&mut b, Event::PoseConfirmed { by: by() }).unwrap();
-    assert_eq!(b.permit().mover, Mover::Nobody, "a confirmation starts nothing");
+    assert_eq!(
+        b.permit().mover,
+        Mover::Nobody,
+        "a confirmation starts nothing"
+    );
     resume(&mut b).unwrap();
     assert_eq!(b.permit().mover, Mover::Missions);
 
@@ -171,7 +178,11 @@ fn stops_survive_a_restart_and_a_restart_waits_for_a_person() {
             moved: false,
         },
     );
-    assert_eq!(quiet.permit().mover, Mover::Nobody, "history: wait for a resume");
+    assert_eq!(
+        quiet.permit().mover,
+        Mover::Nobody,
+        "history: wait for a resume"
+    );
 }
 
 #[test]
@@ -215,7 +226,12 @@ fn a_second_screen_is_told_and_takes_over_only_explicitly() {
     assert_eq!(
         a.may_steer(&tab("a")),
         Err(Refused::NotLeaseHolder(Some(tab("b")))),
-        "the first sees who took over"
+        "the first may not steer"
+    );
+    assert_eq!(
+        press(&mut a, tab("a")),
+        Err(Refused::TakenOver(tab("b"))),
+        "and when it presses again it is told who took over"
     );
     assert!(
         on(&mut a, Event::LetGo { owner: tab("a") }).is_err(),
@@ -261,14 +277,20 @@ fn a_contact_can_be_backed_off_at_creep_only_with_a_fresh_press() {
     // A contact at the side has no straight way off it.
     let mut side = MotionAuthority::new();
     bumper(&mut side, None);
-    assert!(matches!(press(&mut side, tab("a")), Err(Refused::Stopped(_))));
+    assert!(matches!(
+        press(&mut side, tab("a")),
+        Err(Refused::Stopped(_))
+    ));
 }
 
 #[test]
 fn the_way_off_a_contact_follows_its_bearings() {
     use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
     assert_eq!(Away::from_bearings([0.0]), Some(Away::Reverse));
-    assert_eq!(Away::from_bearings([FRAC_PI_4, -FRAC_PI_4]), Some(Away::Reverse));
+    assert_eq!(
+        Away::from_bearings([FRAC_PI_4, -FRAC_PI_4]),
+        Some(Away::Reverse)
+    );
     assert_eq!(Away::from_bearings([PI]), Some(Away::Forward));
     assert_eq!(Away::from_bearings([FRAC_PI_2]), None);
     assert_eq!(Away::from_bearings([0.0, PI]), None);
@@ -297,7 +319,11 @@ fn a_lost_robot_is_steered_home_and_waits_for_a_person_after_the_fix() {
         on(&mut a, Event::AtHome { by: by() }),
         Ok(vec![Action::Relocalise])
     );
-    assert_eq!(a.permit().mover, Mover::Fix, "the fix turns, the stick does not");
+    assert_eq!(
+        a.permit().mover,
+        Mover::Fix,
+        "the fix turns, the stick does not"
+    );
     assert_eq!(
         on(&mut a, Event::AtHome { by: by() }),
         Err(Refused::AlreadyRelocalising)
@@ -328,7 +354,10 @@ fn a_failed_mission_pauses_until_a_resume() {
 fn an_estop_blocks_a_press_and_an_at_home() {
     let mut a = MotionAuthority::new();
     estop(&mut a);
-    assert!(matches!(press(&mut a, Owner::Gamepad), Err(Refused::Stopped(_))));
+    assert!(matches!(
+        press(&mut a, Owner::Gamepad),
+        Err(Refused::Stopped(_))
+    ));
     assert!(matches!(
         on(&mut a, Event::AtHome { by: by() }),
         Err(Refused::Stopped(_))

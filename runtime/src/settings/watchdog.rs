@@ -80,9 +80,10 @@ impl WatchdogSettings {
         crate::actors::watchdog::StaleBounds {
             blind_travel_mm: self.blind_travel_mm.unwrap_or(fastest_mm_s * blind_s),
             floor: period * self.stale_after_periods,
-            silent_after: self
-                .silent_after_ms
-                .map_or((period * 10).max(Duration::from_secs(1)), Duration::from_millis),
+            silent_after: self.silent_after_ms.map_or(
+                (period * 10).max(Duration::from_secs(1)),
+                Duration::from_millis,
+            ),
             period,
         }
     }
@@ -245,6 +246,9 @@ mod tests {
             ..defaults()
         }
         .stale_bounds(Duration::from_millis(50), 200.0);
-        assert_eq!((set.blind_travel_mm, set.silent_after), (30.0, Duration::from_millis(400)));
+        assert_eq!(
+            (set.blind_travel_mm, set.silent_after),
+            (30.0, Duration::from_millis(400))
+        );
     }
 }
