@@ -28,6 +28,13 @@ fn main() -> ExitCode {
         Command::Pose { command, target } => client::run(&target, client::Call::Pose(command)),
         Command::Status { target } => client::run(&target, client::Call::Status),
         Command::Estop { reason, target } => client::run(&target, client::Call::Estop { reason }),
+        Command::Pause { reason, target } => client::run(
+            &target,
+            client::Call::Queue(client::QueueCommand::Pause { reason }),
+        ),
+        Command::Resume { target } => {
+            client::run(&target, client::Call::Queue(client::QueueCommand::Resume))
+        }
         Command::Reset { target } => client::run(&target, client::Call::Reset),
         Command::AtHome { target } => client::run(&target, client::Call::AtHome),
         Command::Release { target } => client::run(&target, client::Call::ReleaseManual),

@@ -74,14 +74,28 @@ pub enum Command {
         #[command(flatten)]
         target: client::Target,
     },
-    /// Emergency stop a running robot: the motors stop and a fault is latched.
+    /// Emergency stop a running robot: the motors stop now, latched until a reset.
     Estop {
         #[arg(long)]
         reason: Option<String>,
         #[command(flatten)]
         target: client::Target,
     },
-    /// Clear a running robot's latched fault, if its cause has gone.
+    /// Pause a running robot: its missions brake to a stop now and hold until a resume.
+    Pause {
+        #[arg(long)]
+        reason: Option<String>,
+        #[command(flatten)]
+        target: client::Target,
+    },
+    /// A person's "go on": lifts a pause (and a protective stop whose cause is gone); the
+    /// missions go on. Refused under an e-stop: reset it first.
+    Resume {
+        #[command(flatten)]
+        target: client::Target,
+    },
+    /// Clear a running robot's e-stop or protective stop (once its cause has gone); nothing moves
+    /// until a resume.
     Reset {
         #[command(flatten)]
         target: client::Target,
