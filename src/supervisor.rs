@@ -452,7 +452,7 @@ async fn join_control_thread(thread: ControlThread) {
 
 /// When missing samples stop the robot: the blind-travel bound at the robot's fastest
 /// configured speed (the missions' or the joystick's).
-fn stale_bounds(config: &BedsideSettings) -> bedside_runtime::actors::watchdog::StaleBounds {
+pub fn stale_bounds(config: &BedsideSettings) -> bedside_runtime::actors::watchdog::StaleBounds {
     let fastest = config
         .controller
         .max_speed_mm_s

@@ -11,6 +11,7 @@ pub mod plots;
 pub mod profiles;
 pub mod recording;
 pub mod stats;
+pub mod stops;
 pub mod table;
 pub mod timing;
 

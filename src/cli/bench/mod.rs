@@ -5,6 +5,7 @@ mod accuracy;
 mod drift;
 mod gains;
 mod recording;
+mod stops;
 mod timing;
 mod voice;
 
@@ -86,6 +87,10 @@ pub enum BenchCommand {
     /// the true pose error after each mission and before and after each fix; table, CSV, SVG.
     /// Exits 1 if the p95 error at the day's end with fixes is over 10 mm.
     Drift(drift::DriftArgs),
+    /// Each interface's stop timed from the request to the motors and to the wheels at rest, in
+    /// real time on the simulator; with `--soak-minutes`, missions back to back on a loaded
+    /// machine counting the stops latched, and the counters made silent at the end.
+    Stops(stops::StopsArgs),
     /// Spoken requests on a synthesized corpus (espeak-ng, sox): command accuracy per noise
     /// level, false accepts, "stop", latency and CPU of the recogniser.
     Voice(voice::VoiceArgs),
@@ -165,5 +170,6 @@ pub fn main(command: BenchCommand) -> ExitCode {
         }
         BenchCommand::Drift(args) => drift::main(&args),
         BenchCommand::Voice(args) => voice::main(args),
+        BenchCommand::Stops(args) => stops::main(args),
     }
 }
