@@ -362,3 +362,115 @@ fn every_client_command_still_works_through_the_gate() {
     assert!(status["fault"].is_null(), "{status:#}");
     assert_eq!(robot.stop(), Some(130));
 }
+
+/// Issue 25 (1): the sign-in screen's STOP sent nothing, since without the token the API would
+/// refuse it. `POST /estop` needs no token — anyone in the room may press an emergency stop —
+/// but the gate still holds it to the same rules as every POST, so a page on another site cannot
+/// send it; and every other endpoint, the reset among them, still needs the token.
+#[test]
+fn the_estop_needs_no_token_but_still_passes_the_gate() {
+    let dir = tempfile::tempdir().unwrap();
+    let robot = Runtime::start("", &dir.path().join("m.db"));
+    let host = own_host(&robot);
+    let host = host.as_str();
+    let own_origin = robot.base.clone();
+    let reason = json!({ "reason": "STOP on the sign-in screen" }).to_string();
+    let unlatched = |what: &str| {
+        let status = robot.get("/status").1;
+        assert!(status["fault"].is_null(), "{what} latched: {status:#}");
+    };
+    // (what, headers, body, status): what a page on another site can make a browser send.
+    type Refused<'a> = (&'a str, Vec<(&'a str, &'a str)>, &'a str, u16);
+    let refused: [Refused; 4] = [
+        (
+            "text/plain from a foreign origin",
+            vec![
+                ("Host", host),
+                ("Origin", ATTACKER),
+                ("Content-Type", "text/plain"),
+            ],
+            &reason,
+            403,
+        ),
+        (
+            "text/plain without an origin",
+            vec![("Host", host), ("Content-Type", "text/plain")],
+            &reason,
+            415,
+        ),
+        (
+            "a bodiless POST without the JSON type or the client header",
+            vec![("Host", host)],
+            "",
+            403,
+        ),
+        (
+            "JSON from a rebound host name",
+            vec![
+                ("Host", "attacker.example:7477"),
+                ("Content-Type", "application/json"),
+            ],
+            &reason,
+            403,
+        ),
+    ];
+    for (what, headers, body, code) in refused {
+        let answer = send(&robot, "POST", "/estop", &headers, body);
+        assert_eq!(answer.status, code, "{what}: {answer:?}");
+        assert!(
+            matches!(answer.body, Value::Object(_)),
+            "{what}: {answer:?}"
+        );
+        unlatched(what);
+    }
+    // Every other endpoint still needs the token.
+    for (method, path) in [
+        ("GET", "/status"),
+        ("GET", "/missions"),
+        ("POST", "/missions"),
+        ("POST", "/faults/reset"),
+        ("POST", "/queue/resume"),
+        ("POST", "/pose/confirm"),
+    ] {
+        let mut headers = vec![("Host", host)];
+        if method == "POST" {
+            headers.push(("Content-Type", "application/json"));
+        }
+        let answer = send(&robot, method, path, &headers, "");
+        assert_eq!(answer.status, 401, "{method} {path}: {answer:?}");
+    }
+    unlatched("a refused request");
+
+    // The web app's own page, not signed in: its STOP latches the emergency stop.
+    let answer = send(
+        &robot,
+        "POST",
+        "/estop",
+        &[
+            ("Host", host),
+            ("Origin", &own_origin),
+            ("Content-Type", "application/json"),
+        ],
+        &reason,
+    );
+    assert_eq!(answer.status, 200, "{answer:?}");
+    let status = robot.get("/status").1;
+    assert!(status["fault"].is_object(), "{status:#}");
+    assert!(
+        status["fault"]
+            .to_string()
+            .contains("STOP on the sign-in screen"),
+        "{status:#}"
+    );
+    // Stopping needs no token; starting again does.
+    let answer = send(
+        &robot,
+        "POST",
+        "/faults/reset",
+        &[("Host", host), ("Content-Type", "application/json")],
+        "",
+    );
+    assert_eq!(answer.status, 401, "{answer:?}");
+    assert!(robot.get("/status").1["fault"].is_object());
+    assert_eq!(robot.stop(), Some(130));
+}

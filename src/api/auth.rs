@@ -2,7 +2,7 @@
 
 use super::error::ApiError;
 use axum::extract::{Request, State};
-use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::http::{HeaderMap, HeaderValue, Method, StatusCode, header};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 use std::net::SocketAddr;
@@ -39,11 +39,23 @@ pub fn authorised(headers: &HeaderMap, token: &str) -> bool {
         .is_some_and(|(_, given)| same(given.trim().as_bytes(), token.as_bytes()))
 }
 
+/// The emergency stop's endpoint, the one state change that needs no token.
+pub(super) const ESTOP_PATH: &str = "/estop";
+
 /// Whether a request may go without the token: the web app's pages and assets (they hold
-/// nothing of the robot's; the page asks for the token before it shows anything) and signing
-/// in and out.
-fn open_to_all(path: &str) -> bool {
-    super::web::is_public_asset(path) || matches!(path, "/login" | "/logout")
+/// nothing of the robot's; the page asks for the token before it shows anything), signing in
+/// and out, and `POST /estop`.
+///
+/// The emergency stop is open for the reason the red button on the robot is: anyone in the
+/// room may press it, signed in or not (the sign-in screen's STOP, a visitor, a caregiver whose
+/// tablet lost its session). It can only stop: the latch holds until `POST /faults/reset`,
+/// which needs the token like every other state change. It is not open to web pages on other
+/// sites: the gate (`guard.rs`), which runs before this check, still refuses a foreign `Host`
+/// or `Origin` and anything but JSON (or the client header) on it.
+fn open_to_all(method: &Method, path: &str) -> bool {
+    super::web::is_public_asset(path)
+        || matches!(path, "/login" | "/logout")
+        || (method == Method::POST && path == ESTOP_PATH)
 }
 
 /// Middleware: every request needs the token when one is configured — as a bearer header, or
@@ -55,7 +67,7 @@ pub async fn require_token(
 ) -> Response {
     match token {
         Some(token)
-            if !open_to_all(request.uri().path())
+            if !open_to_all(request.method(), request.uri().path())
                 && !authorised(request.headers(), &token)
                 && !super::session::cookie_admits(request.method(), request.headers(), &token) =>
         {
@@ -103,6 +115,21 @@ mod tests {
         assert!(!authorised(&h, "s3cret"));
         h.insert(header::AUTHORIZATION, "Bearers3cret".parse().unwrap());
         assert!(!authorised(&h, "s3cret"));
+    }
+
+    #[test]
+    fn only_a_post_to_the_estop_goes_without_a_token_among_the_state_changes() {
+        assert!(open_to_all(&Method::POST, "/estop"));
+        assert!(!open_to_all(&Method::GET, "/estop"));
+        for path in [
+            "/faults/reset",
+            "/missions",
+            "/queue/resume",
+            "/estop/",
+            "/estops",
+        ] {
+            assert!(!open_to_all(&Method::POST, path), "{path}");
+        }
     }
 
     #[test]

@@ -331,7 +331,7 @@ pub fn router(mut state: ApiState, settings: &ApiSettings) -> Router {
         .route("/queue/resume", post(missions::resume))
         .route("/queue/clear-finished", post(missions::clear_finished))
         .route("/pose/confirm", post(missions::confirm_pose))
-        .route("/estop", post(missions::estop))
+        .route(auth::ESTOP_PATH, post(missions::estop))
         .route("/voice/heard", post(voice::heard))
         .route("/faults/reset", post(missions::reset_fault))
         .route("/home/arrived", post(missions::at_home))
