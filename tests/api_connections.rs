@@ -84,10 +84,15 @@ fn get_when_served(robot: &Runtime, path: &str) -> Value {
     }
 }
 
+/// Past `api.max_status_streams` a stream gets 503. At `api.max_connections` a new connection
+/// is served and the oldest one holding no request is closed for it (issue 25, item 9: refusing
+/// the newcomer let half-sent connections lock the emergency stop out); a connection holding a
+/// request (a stream here) is never the one closed. (The 503 when every slot holds a request is
+/// tested in `src/api/serve.rs`: whole requests cannot be held open from here.)
 #[test]
-fn past_the_caps_connections_and_status_streams_get_503() {
+fn at_the_connection_cap_the_oldest_waiting_connection_makes_room_and_streams_are_capped() {
     let (robot, _dir) = start("max_connections = 8\nmax_status_streams = 2\n");
-    let streams: Vec<TcpStream> = (0..2)
+    let mut streams: Vec<TcpStream> = (0..2)
         .map(|_| open_stream(&robot).expect("a stream under the cap opens"))
         .collect();
     let refused = open_stream(&robot).expect_err("a third stream is past the cap");
@@ -116,14 +121,22 @@ fn past_the_caps_connections_and_status_streams_get_503() {
     assert_eq!(raw_http::parse(&answer).status, 200);
     idle.pop();
     idle.push(connect(&robot)); // back to 8
-    let mut past = connect(&robot);
-    let mut answer = Vec::new();
-    past.set_read_timeout(Some(PATIENCE)).unwrap();
-    // The server writes its answer without reading; a reset after it is no news.
-    let _ = past.read_to_end(&mut answer);
-    let answer = raw_http::parse(&answer);
-    assert_eq!(answer.status, 503, "{answer:?}");
-    assert!(answer.error().contains("api.max_connections"), "{answer:?}");
+    // ... and the last of them has been accepted once a request on a ninth is answered: the
+    // server accepts in order.
+    let answer = raw_http::send(&robot.base, &status_request);
+    assert_eq!(answer.status, 200, "{answer:?}");
+    // That ninth took the slot of the oldest idle connection, which the server closed.
+    assert!(
+        raw_http::closed_by_server(&mut idle[0], PATIENCE),
+        "the oldest idle connection is still open"
+    );
+    // The streams, older still, go on.
+    for (i, stream) in streams.iter_mut().enumerate() {
+        stream.set_read_timeout(Some(PATIENCE)).unwrap();
+        let mut buf = [0u8; 4096];
+        let n = stream.read(&mut buf).expect("the stream goes on");
+        assert!(n > 0, "stream {i} was closed");
+    }
 
     // Slots come back as connections close: first for requests, then for a stream.
     drop(idle);
@@ -282,5 +295,128 @@ fn a_flood_of_connections_does_not_stall_the_default_control_loop() {
             "half-sent request {i} is still open"
         );
     }
+    assert_eq!(robot.stop(), Some(130));
+}
+
+/// Every connection slot held by half-sent requests, as a hostile local process would: `held`
+/// sockets, each with half a request sent, any the server closes opened again at once, and the
+/// oldest closed and opened again every [`HOLD_CHURN`] besides (the issue's ~13/s).
+struct SlotHold {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: std::thread::JoinHandle<usize>,
+}
+
+const HOLD_CHURN: Duration = Duration::from_millis(75);
+
+impl SlotHold {
+    fn start(robot: &Runtime, held: usize) -> SlotHold {
+        let address = raw_http::address(&robot.base);
+        let half = format!("GET /status HTTP/1.1\r\nHost: {}\r\nAuthor", host(robot));
+        let open = move || -> Option<TcpStream> {
+            let mut s = TcpStream::connect(address).ok()?;
+            s.write_all(half.as_bytes()).ok()?;
+            s.set_nonblocking(true).ok()?;
+            Some(s)
+        };
+        let mut sockets: std::collections::VecDeque<TcpStream> = (0..held)
+            .map(|_| open().expect("a half-sent request"))
+            .collect();
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let stopping = stop.clone();
+        let thread = std::thread::spawn(move || {
+            let mut reopened = 0;
+            let mut churned_at = Instant::now();
+            while !stopping.load(std::sync::atomic::Ordering::Relaxed) {
+                sockets.retain_mut(|s| {
+                    let mut buf = [0u8; 512];
+                    match s.read(&mut buf) {
+                        Ok(0) => false,   // closed
+                        Ok(1..) => false, // answered (an error): the close follows
+                        Err(e) => e.kind() == std::io::ErrorKind::WouldBlock,
+                    }
+                });
+                if churned_at.elapsed() >= HOLD_CHURN {
+                    sockets.pop_front();
+                    churned_at = Instant::now();
+                }
+                reopened += held - sockets.len();
+                while sockets.len() < held {
+                    match open() {
+                        Some(s) => sockets.push_back(s),
+                        None => break,
+                    }
+                }
+                std::thread::sleep(Duration::from_millis(2));
+            }
+            reopened
+        });
+        SlotHold { stop, thread }
+    }
+
+    /// Ends the hold; how many connections it opened again.
+    fn end(self) -> usize {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        self.thread.join().expect("the hold's thread")
+    }
+}
+
+/// `POST path` with the token until it is answered 200, through a server whose slots are held.
+fn post_when_served(robot: &Runtime, path: &str) {
+    let auth = format!("Bearer {TOKEN}");
+    let request = raw_http::request(
+        "POST",
+        path,
+        &[
+            ("Host", &host(robot)),
+            ("Authorization", &auth),
+            ("Content-Type", "application/json"),
+        ],
+        b"",
+    );
+    let start = Instant::now();
+    while !raw_http::try_send(&robot.base, &request).is_ok_and(|a| a.status == 200) {
+        assert!(start.elapsed() < LONG, "{path} was never served");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Issue 25, item 9: 64 half-sent connections (the cap), reopened ~13/s, made 4 of 4
+/// `bedside estop` fail with "Broken pipe". With every slot held and the holder reopening each
+/// one the server closes, `bedside estop` gets through every time (and is reset in between, so
+/// each is a real stop). `ESTOP_TRIES` sets how many (10 by default; the book's figure is 100).
+#[test]
+fn bedside_estop_gets_through_while_every_connection_slot_is_held() {
+    use common::cli::{bedside_with_env, text};
+    let tries: usize = std::env::var("ESTOP_TRIES")
+        .ok()
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(10);
+    let (robot, _dir) = start("");
+    let cap = bedside::api::ApiSettings::default().max_connections;
+    let hold = SlotHold::start(&robot, cap);
+    let api = host(&robot);
+    let env = [("BEDSIDE__API__TOKEN", TOKEN)];
+    let mut retried = 0;
+    let mut slowest = Duration::ZERO;
+    for i in 0..tries {
+        let reason = format!("e-stop {i} under a held API");
+        let started = Instant::now();
+        let out = bedside_with_env(&["estop", "--reason", &reason, "--api", &api], &env);
+        let took = started.elapsed();
+        let said = text(&out);
+        assert!(out.status.success(), "e-stop {i} of {tries}: {said}");
+        assert!(said.contains(&reason), "e-stop {i}: {said}");
+        if said.contains("got through on try") {
+            retried += 1;
+        }
+        slowest = slowest.max(took);
+        post_when_served(&robot, "/faults/reset");
+    }
+    let reopened = hold.end();
+    eprintln!(
+        "{tries} of {tries} `bedside estop` got through with {cap} half-sent connections held \
+         ({reopened} reopened by the holder); {retried} needed more than one try; slowest {:.0} ms",
+        slowest.as_secs_f64() * 1000.0
+    );
     assert_eq!(robot.stop(), Some(130));
 }

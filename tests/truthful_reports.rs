@@ -138,3 +138,56 @@ fn mission_add_does_not_retry_where_nothing_listens() {
     assert!(all.contains("cannot reach the runtime"), "{all}");
     assert!(!all.contains("asking again"), "{all}");
 }
+
+/// Issue 25, item 9: the CLI did not retry a failed e-stop. `bedside estop` tries again on what
+/// may pass by itself (here: a connection dropped unanswered, then a 503) and says so once it is
+/// through; where nothing answers at all it gives up within its bound, saying for how long it
+/// tried.
+#[test]
+fn estop_tries_again_until_through_and_says_how_long_it_tried_when_it_gives_up() {
+    use std::io::Write;
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let address = listener.local_addr().unwrap().to_string();
+    let server = std::thread::spawn(move || {
+        let (mut dropped, _) = listener.accept().unwrap();
+        read_head(&mut dropped);
+        drop(dropped);
+        let answer = |stream: &mut std::net::TcpStream, status: &str, body: &str| {
+            read_head(stream);
+            write!(
+                stream,
+                "HTTP/1.1 {status}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+                body.len()
+            )
+            .unwrap();
+        };
+        let (mut busy, _) = listener.accept().unwrap();
+        answer(&mut busy, "503 Service Unavailable", r#"{"error":"busy"}"#);
+        let (mut through, _) = listener.accept().unwrap();
+        let fault = r#"{"fault":{"fault":"emergency-stop","reason":"test"}}"#;
+        answer(&mut through, "200 OK", fault);
+    });
+    let out = bedside_with_env(&["estop", "--api", &address], &[]);
+    server.join().unwrap();
+    let all = text(&out);
+    assert_eq!(out.status.code(), Some(0), "{all}");
+    assert!(all.contains("got through on try 3"), "{all}");
+    assert!(all.contains("emergency-stop"), "{all}");
+
+    // Nothing listens: tried until the bound, then the reason and how long.
+    let address = {
+        let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        listener.local_addr().unwrap().to_string()
+    };
+    let out = bedside_with_env(&["estop", "--api", &address], &[]);
+    let all = text(&out);
+    assert_eq!(out.status.code(), Some(1), "{all}");
+    assert!(
+        all.contains("the emergency stop did not get through: tried "),
+        "{all}"
+    );
+    assert!(
+        all.contains(" s; the last try: cannot reach the runtime"),
+        "{all}"
+    );
+}

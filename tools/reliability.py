@@ -42,6 +42,9 @@ PROFILE = (Path(__file__).resolve().parent.parent / "tests/data/quick-room.toml"
 
 READY = "api: listening on "
 
+#: `api.header_read_timeout_ms` of the profile (the default), in seconds.
+HEADER_TIMEOUT_S = 5.0
+
 
 @dataclass
 class Answer:
@@ -538,9 +541,14 @@ def flood(binary, tmp) -> Row:
         row.check(all(m["state"]["state"] == "done" for m in missions), f"missions: {[m['state'] for m in missions]}")
         closed, slowest = closer.result()
         row.check(closed == len(half), f"{closed} of {len(half)} half-sent connections closed by the server")
+        # At the cap the server closes the oldest connection holding no request to make room for
+        # a new one: a half-sent request closed before the header timeout (5 s) was made room
+        # with; one answered 503 was refused (every slot held a request).
+        made_room = sum(1 for t in closer.closed_after if t < HEADER_TIMEOUT_S - 0.5) - closer.refused_503
         row.notes.append(f"{opened} connect/close, {len(half)} half-sent headers: all closed by the server "
-                         f"within {slowest:.1f} s of being opened ({closer.refused_503} at once with 503, "
-                         f"past the connection cap); no fault, missions done" if closed == len(half) else
+                         f"within {slowest:.1f} s of being opened ({made_room} early, to make room for newer "
+                         f"connections at the connection cap; {closer.refused_503} with 503); no fault, "
+                         f"missions done" if closed == len(half) else
                          f"{opened} connect/close; {closed} of {len(half)} half-sent closed")
     finally:
         r.close()

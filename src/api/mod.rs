@@ -22,6 +22,7 @@ mod missions;
 mod read_body;
 mod serve;
 mod session;
+mod slots;
 pub mod status;
 pub mod voice;
 pub mod web;
@@ -72,7 +73,8 @@ pub struct ApiSettings {
     /// Origins (`http://host[:port]`) of web pages served elsewhere that may call the API;
     /// the API's own origin always may. Empty: no other page may.
     pub allowed_origins: Vec<String>,
-    /// Connections served at once; past it a connection gets 503 and is closed.
+    /// Connections served at once. At the cap a new connection takes the slot of the oldest one
+    /// holding no request (`slots.rs`); only when every one holds a request does it get 503.
     pub max_connections: usize,
     /// Status streams (`GET /status/stream`) open at once; past it 503.
     pub max_status_streams: usize,

@@ -1,7 +1,7 @@
 //! The CLI commands that talk to a running runtime through its API.
 
 use bedside::BedsideSettings;
-use bedside::client::{Client, ClientError};
+use bedside::client::{Client, ClientError, Persistence};
 use bedside_runtime::text::Escaped;
 use clap::{Args, Subcommand, ValueEnum};
 use serde_json::{Value, json};
@@ -203,7 +203,22 @@ fn ask(client: &Client, call: Call) -> Result<String, ClientError> {
             Ok(pretty(&client.post("/pose/confirm", body.as_ref())?))
         }
         Call::Status => Ok(status_in_words(&client.get("/status")?)),
-        Call::Estop { reason: r } => Ok(pretty(&client.post("/estop", reason(r).as_ref())?)),
+        Call::Estop { reason: r } => {
+            let through = client.post_until_through(
+                "the emergency stop",
+                "/estop",
+                reason(r).as_ref(),
+                Persistence::EMERGENCY_STOP,
+            )?;
+            if through.tries > 1 {
+                eprintln!(
+                    "bedside: the emergency stop got through on try {}, {:.2} s after the first",
+                    through.tries,
+                    through.took.as_secs_f64()
+                );
+            }
+            Ok(pretty(&through.answer))
+        }
         Call::Reset => Ok(pretty(&client.post("/faults/reset", None)?)),
         // The API answers after the fix's outcome (bounded: `AT_HOME_WAIT`), so a failed or
         // unfinished fix is an error here and the exit code says so.
