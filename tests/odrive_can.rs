@@ -341,7 +341,7 @@ async fn a_node_that_never_answers_fails_start_up_naming_it() {
         o.startup_timeout_ms = 500;
     }
     // The emulator answers as nodes 0 and 5; the robot expects 0 and 1.
-    let _emulator = bedside::emulate::start(&config, &args(vcan.name(), [0, 5])).unwrap();
+    let emulator = bedside::emulate::start(&config, &args(vcan.name(), [0, 5])).unwrap();
     let error = bedside::backends::connect(&config, None)
         .await
         .err()
@@ -352,6 +352,21 @@ async fn a_node_that_never_answers_fails_start_up_naming_it() {
             && error.contains("no heartbeat"),
         "{error}"
     );
+    // Issue 25, item 13: node 0, which did reach closed loop, was left there. Its IDLE went out
+    // before the error; the emulator takes it in on its own time.
+    let deadline = Instant::now() + Duration::from_secs(5);
+    loop {
+        let left = emulator.status().axes.left;
+        if left.state == AxisState::IDLE {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "node 0 still in {:?} after the failed start-up",
+            left.state
+        );
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

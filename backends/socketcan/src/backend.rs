@@ -19,7 +19,13 @@
 //!
 //! When both devices are gone the bus task sends a zero setpoint and `Set_Axis_State(IDLE)` to
 //! both axes — after a fault too — and ends; [`OdriveDevices::bus`] lets the caller wait for that
-//! before the process exits.
+//! before the process exits. A start-up that fails sends the same to both axes before it returns
+//! its error: one axis may already be in closed-loop control while the other never answered.
+//!
+//! Every stop sends its frames first and logs after: a log line is a synchronous write (to a
+//! console or a pipe that can be slow or full), and in one guest run it held the `Estop` back
+//! 165 ms after the cause was known. A send that fails during a stop is reported once the rest
+//! of the stop's frames are out.
 
 use crate::candump::CanLog;
 use crate::link::{Incoming, Link, Transport};
@@ -48,6 +54,16 @@ pub const BACKEND: &str = "odrive-can";
 /// How long the bus task stops reading after a socket read error, so a broken socket cannot
 /// spin it.
 const READ_RETRY: Duration = Duration::from_millis(100);
+
+/// What leaves an axis idle rather than holding a setpoint: the bus task's last words, and a
+/// failed start-up's.
+const LEAVE_IDLE: [Message; 2] = [
+    Message::SetInputVel {
+        vel_turns_s: 0.0,
+        torque_ff: 0.0,
+    },
+    Message::SetAxisState(AxisState::IDLE),
+];
 
 /// A latched fault: what the devices answer with from then on.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -162,7 +178,10 @@ pub async fn open_on<T: Transport>(
             now,
         )
     });
-    start_up(&link, settings, &mut nodes).await?;
+    if let Err(failure) = start_up(&link, settings, &mut nodes).await {
+        leave_idle_after_failed_start(&link, &nodes).await;
+        return Err(failure);
+    }
     let origin_of = |n: &NodeMonitor| n.estimate().map_or(0.0, |e| f64::from(e.pos_turns));
     let origin = WheelPair::new(origin_of(&nodes.left), origin_of(&nodes.right));
     let scale = settings.scale(platform);
@@ -307,6 +326,29 @@ async fn start_up<T: Transport>(
     Ok(())
 }
 
+/// Sends [`LEAVE_IDLE`] to both axes after a start-up that failed (both were asked into closed
+/// loop, and one may be there), then logs: the frames first, best effort — the start-up's own
+/// error is what the caller reports.
+async fn leave_idle_after_failed_start<T: Transport>(link: &T, nodes: &WheelPair<NodeMonitor>) {
+    let mut failures = Vec::new();
+    for message in &LEAVE_IDLE {
+        for node in [&nodes.left, &nodes.right] {
+            if let Err(e) = link.send(&encode(node.axis.node, message)).await {
+                failures.push(format!("cannot send to {}: {e}", node.axis));
+            }
+        }
+    }
+    for failure in &failures {
+        tracing::warn!(iface = link.iface(), "{failure}");
+    }
+    if failures.is_empty() {
+        tracing::info!(
+            iface = link.iface(),
+            "ODrive start-up failed: both axes set idle"
+        );
+    }
+}
+
 /// The task that owns both axes after start-up.
 struct Bus<T> {
     link: Arc<T>,
@@ -354,8 +396,8 @@ impl<T: Transport> Bus<T> {
         }
         // Every device is gone (the robot shut down): leave the axes idle, not holding a setpoint.
         self.setpoint = WheelPair::splat(0.0);
-        self.send_setpoints().await;
-        self.send_all(&Message::SetAxisState(AxisState::IDLE)).await;
+        let failures = self.send_all(&LEAVE_IDLE).await;
+        self.report(failures);
         tracing::info!("ODrive axes set idle");
     }
 
@@ -369,7 +411,8 @@ impl<T: Transport> Bus<T> {
                             self.scale.velocity_turns_s(Wheel::Left, command.left),
                             self.scale.velocity_turns_s(Wheel::Right, command.right),
                         );
-                        self.send_setpoints().await;
+                        let failures = self.send_setpoints().await;
+                        self.trip_on(failures).await;
                         self.fault.clone().map_or(Ok(()), Err)
                     }
                 };
@@ -377,15 +420,18 @@ impl<T: Transport> Bus<T> {
             }
             Request::Stop { reply } => {
                 self.setpoint = WheelPair::splat(0.0);
-                self.send_setpoints().await;
+                let mut failures = self.send_setpoints().await;
                 if self.fault.is_some() {
-                    self.send_all(&Message::Estop).await;
+                    failures.extend(self.send_all(&[Message::Estop]).await);
                 }
                 let _ = reply.send(Ok(()));
+                self.trip_on(failures).await;
             }
             Request::Poll => {
-                self.send_all(&Message::Request(cmd::GET_ENCODER_ESTIMATES))
+                let failures = self
+                    .send_all(&[Message::Request(cmd::GET_ENCODER_ESTIMATES)])
                     .await;
+                self.trip_on(failures).await;
             }
             Request::Trip(fault) => self.trip(fault.kind, fault.message).await,
         }
@@ -467,63 +513,89 @@ impl<T: Transport> Bus<T> {
             .iter()
             .any(|&w| now.saturating_duration_since(*self.last_sent.get(w)) >= self.keepalive / 2);
         if due {
-            self.send_setpoints().await;
+            let failures = self.send_setpoints().await;
+            self.trip_on(failures).await;
         }
     }
 
-    async fn send_setpoints(&mut self) {
+    /// Sends each axis its setpoint; the failures' texts.
+    async fn send_setpoints(&mut self) -> Vec<String> {
+        let mut failures = Vec::new();
         for wheel in Wheel::BOTH {
             let message = Message::SetInputVel {
                 vel_turns_s: *self.setpoint.get(wheel),
                 torque_ff: 0.0,
             };
-            self.send_to(wheel, &message).await;
+            failures.extend(self.send_to(wheel, &message).await.err());
         }
+        failures
     }
 
-    async fn send_all(&mut self, message: &Message) {
-        for wheel in Wheel::BOTH {
-            self.send_to(wheel, message).await;
+    /// Sends each of `messages` to both axes, one message to both before the next; the failures'
+    /// texts.
+    async fn send_all(&mut self, messages: &[Message]) -> Vec<String> {
+        let mut failures = Vec::new();
+        for message in messages {
+            for wheel in Wheel::BOTH {
+                failures.extend(self.send_to(wheel, message).await.err());
+            }
         }
+        failures
     }
 
-    /// Sends one message; a failure latches an I/O fault (whose own stop sends are best-effort).
-    async fn send_to(&mut self, wheel: Wheel, message: &Message) {
+    /// Sends one message. A failure comes back as its text rather than being logged or tripped
+    /// on here, so that a stop sends all its frames before anything else happens.
+    async fn send_to(&mut self, wheel: Wheel, message: &Message) -> Result<(), String> {
         let axis = self.nodes.get(wheel).axis;
         let frame = encode(axis.node, message);
         match self.link.send(&frame).await {
             Ok(()) => {
                 self.tap.tell(Direction::Sent, &frame);
                 *self.last_sent.get_mut(wheel) = Instant::now();
+                Ok(())
             }
-            Err(e) => {
-                let text = format!(
-                    "CAN socket {}: cannot send to {axis}: {e}",
-                    self.link.iface()
-                );
-                if self.fault.is_none() {
-                    Box::pin(self.trip(ErrorKind::Io, text)).await;
-                } else {
-                    tracing::warn!("{text}");
-                }
-            }
+            Err(e) => Err(format!(
+                "CAN socket {}: cannot send to {axis}: {e}",
+                self.link.iface()
+            )),
         }
     }
 
-    /// Latches the first fault: `Estop` and a zero setpoint to both axes, then every device call
-    /// answers with it.
+    /// After sends that were not a stop: the first failure latches an I/O fault (and stops both
+    /// axes); once stopped, failures are only reported.
+    async fn trip_on(&mut self, failures: Vec<String>) {
+        let mut failures = failures.into_iter();
+        if self.fault.is_none()
+            && let Some(first) = failures.next()
+        {
+            self.trip(ErrorKind::Io, first).await;
+        }
+        self.report(failures.collect());
+    }
+
+    /// Logs the sends that failed during a stop, after it.
+    fn report(&self, failures: Vec<String>) {
+        for failure in failures {
+            tracing::warn!("{failure}");
+        }
+    }
+
+    /// Latches the first fault: `Estop` and a zero setpoint to both axes — the frames first, the
+    /// log after — then every device call answers with it.
     async fn trip(&mut self, kind: ErrorKind, message: String) {
         if self.fault.is_some() {
             tracing::debug!(%message, "further CAN fault while stopped");
             return;
         }
-        tracing::error!(%message, "CAN fault: stopping both axes");
         let latched = Latched { kind, message };
         self.fault = Some(latched.clone());
-        self.status.send_modify(|s| s.fault = Some(latched));
+        // Published at once (a watch, no wait): the counters answer with the fault from now on.
+        self.status.send_modify(|s| s.fault = Some(latched.clone()));
         self.setpoint = WheelPair::splat(0.0);
-        self.send_all(&Message::Estop).await;
-        self.send_setpoints().await;
+        let mut failures = self.send_all(&[Message::Estop]).await;
+        failures.extend(self.send_setpoints().await);
+        tracing::error!(message = %latched.message, "CAN fault: both axes stopped");
+        self.report(failures);
     }
 }
 
@@ -693,7 +765,7 @@ impl Drop for OdriveMotors {
 mod tests {
     use super::*;
     use crate::emulator::{Emulator, EmulatorConfig, Injection};
-    use crate::memory::{MemoryBus, Sent};
+    use crate::memory::{MemoryBus, MemoryLink, Sent};
     use crate::protocol::RawFrame;
     use bedside_runtime::pose::Pose;
     use bedside_runtime::settings::RoomSettings;
@@ -718,9 +790,8 @@ mod tests {
         devices: OdriveDevices,
     }
 
-    async fn rig() -> Rig {
-        let settings = OdriveSettings::default();
-        let platform = PlatformSettings {
+    fn platform() -> PlatformSettings {
+        PlatformSettings {
             wheel_base_mm: 600.0,
             wheel_diameter_mm: 114.0,
             mm_per_pulse: 2.0,
@@ -728,7 +799,13 @@ mod tests {
             body_radius_mm: 400.0,
             left_wheel_scale: 1.0,
             right_wheel_scale: 1.0,
-        };
+        }
+    }
+
+    /// Emulated drives answering as `nodes` on `bus`; returns their endpoint's id.
+    fn drives_on(bus: &MemoryBus, nodes: WheelPair<u8>) -> (Emulator, usize) {
+        let settings = OdriveSettings::default();
+        let platform = platform();
         let room = RoomSettings {
             width_mm: 6000.0,
             depth_mm: 4000.0,
@@ -740,13 +817,12 @@ mod tests {
             &room,
             Pose::new(1000.0, 2000.0, 0.0),
         );
-        let bus = MemoryBus::new("mem0");
         let drives_link = bus.endpoint();
         let drives = drives_link.id();
         let emulator = Emulator::start(
             drives_link,
             EmulatorConfig {
-                nodes: settings.node_ids(),
+                nodes,
                 scale: settings.scale(&platform),
                 heartbeat_period: ms(settings.heartbeat_period_ms),
                 estimate_period: Some(ms(10)),
@@ -754,9 +830,22 @@ mod tests {
             },
             world,
         );
+        (emulator, drives)
+    }
+
+    async fn rig() -> Rig {
+        rig_through(|link| link).await
+    }
+
+    /// [`rig`] with the host's link wrapped by `wrap` (a link that fails on demand).
+    async fn rig_through<T: Transport>(wrap: impl FnOnce(MemoryLink) -> T) -> Rig {
+        let settings = OdriveSettings::default();
+        let platform = platform();
+        let bus = MemoryBus::new("mem0");
+        let (emulator, drives) = drives_on(&bus, settings.node_ids());
         let link = bus.endpoint();
         let host = link.id();
-        let devices = open_on(link, &settings, &platform, ESTIMATES_DUE)
+        let devices = open_on(wrap(link), &settings, &platform, ESTIMATES_DUE)
             .await
             .expect("both axes come up");
         Rig {
@@ -957,6 +1046,201 @@ mod tests {
                 Some(&&Message::SetAxisState(AxisState::IDLE)),
                 "node {node}: {after:?}"
             );
+        }
+    }
+
+    /// Issue 25, item 13: with node 1 absent, start-up gave up naming node 1 but left node 0,
+    /// already in closed-loop control, enabled: no Estop, no IDLE on the bus. Every axis it
+    /// enabled gets a zero setpoint and `Set_Axis_State(IDLE)` before the failure is returned,
+    /// and the drive that answered really is idle.
+    #[tokio::test(start_paused = true)]
+    async fn a_failed_start_up_sets_every_axis_it_enabled_idle_before_it_returns() {
+        let settings = OdriveSettings::default();
+        let bus = MemoryBus::new("mem0");
+        // The drives answer as nodes 0 and 9: node 1 is not on the bus.
+        let (emulator, _) = drives_on(&bus, WheelPair::new(0, 9));
+        let link = bus.endpoint();
+        let host = link.id();
+        let started = Instant::now();
+        let Err(error) = open_on(link, &settings, &platform(), ESTIMATES_DUE).await else {
+            panic!("node 1 never answers: the start-up must fail")
+        };
+        let returned = Instant::now();
+        let text = error.to_string();
+        assert!(
+            text.starts_with("node 1 (right wheel) did not reach closed-loop control"),
+            "{text}"
+        );
+        assert!(text.contains("no heartbeat received"), "{text}");
+        assert_eq!(
+            returned - started,
+            ms(settings.startup_timeout_ms),
+            "gave up at its timeout"
+        );
+        for node in [0, 1] {
+            let frames = sent_to(&bus, host, node);
+            let enabled = frames
+                .iter()
+                .position(|(_, m)| *m == Message::SetAxisState(AxisState::CLOSED_LOOP_CONTROL))
+                .unwrap_or_else(|| panic!("node {node} was asked into closed loop"));
+            let after: Vec<&Message> = frames[enabled..].iter().map(|(_, m)| m).collect();
+            let last_two = &after[after.len() - 2..];
+            assert_eq!(
+                last_two,
+                [
+                    &Message::SetInputVel {
+                        vel_turns_s: 0.0,
+                        torque_ff: 0.0
+                    },
+                    &Message::SetAxisState(AxisState::IDLE)
+                ],
+                "node {node}: ends with {:?}",
+                &after[after.len().saturating_sub(4)..]
+            );
+            let idled_at = frames.last().map(|(at, _)| *at).unwrap();
+            assert!(idled_at <= returned, "node {node}: idle after the return");
+        }
+        // The emulated drive on node 0 took it: idle, nothing driven.
+        tokio::task::yield_now().await;
+        let left = emulator.status().axes.left;
+        assert_eq!(left.state, AxisState::IDLE, "{left:?}");
+        assert_eq!(left.velocity_setpoint(), 0.0);
+    }
+
+    /// Every log line the bus task writes, and how many `Estop` frames the host had put on the
+    /// bus when it was written.
+    #[derive(Clone)]
+    struct EstopsAtEachLine {
+        bus: MemoryBus,
+        host: usize,
+        lines: Arc<std::sync::Mutex<Vec<(String, usize)>>>,
+    }
+
+    impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for EstopsAtEachLine {
+        fn on_event(
+            &self,
+            event: &tracing::Event<'_>,
+            _: tracing_subscriber::layer::Context<'_, S>,
+        ) {
+            struct Text<'a>(&'a mut String);
+            impl tracing::field::Visit for Text<'_> {
+                fn record_debug(
+                    &mut self,
+                    field: &tracing::field::Field,
+                    value: &dyn std::fmt::Debug,
+                ) {
+                    self.0.push_str(&format!("{}={value:?} ", field.name()));
+                }
+            }
+            let mut text = String::new();
+            event.record(&mut Text(&mut text));
+            let estops = self
+                .bus
+                .history()
+                .iter()
+                .filter(|s| s.from == self.host)
+                .filter(|s| matches!(s.frame.decode(), Ok((_, Message::Estop))))
+                .count();
+            self.lines.lock().unwrap().push((text, estops));
+        }
+    }
+
+    /// Issue 25, item 15: the trip wrote its log line before the `Estop` went out (in a guest run
+    /// the cause was known at 101 ms and the Estop left at 266 ms, behind a slow console). When
+    /// the trip's line is written, both axes' `Estop` is already on the bus.
+    #[tokio::test(start_paused = true)]
+    async fn the_estop_is_on_the_bus_before_the_trip_is_logged() {
+        use tracing_subscriber::layer::SubscriberExt;
+        let mut rig = rig().await;
+        let watch = EstopsAtEachLine {
+            bus: rig.bus.clone(),
+            host: rig.host,
+            lines: Arc::default(),
+        };
+        let _logging =
+            tracing::subscriber::set_default(tracing_subscriber::registry().with(watch.clone()));
+        tokio::time::sleep(ms(500)).await;
+        rig.emulator
+            .inject(Injection::AxisError {
+                node: 1,
+                error: 0x40,
+            })
+            .await;
+        let error = loop {
+            tokio::time::sleep(READ_PERIOD).await;
+            if let Err(e) = rig.devices.counters.read().await {
+                break e;
+            }
+        };
+        assert!(error.message.contains("axis error"), "{error}");
+        let lines = watch.lines.lock().unwrap().clone();
+        let (line, estops) = lines
+            .iter()
+            .find(|(text, _)| text.contains("CAN fault"))
+            .unwrap_or_else(|| panic!("no trip logged: {lines:#?}"));
+        assert_eq!(*estops, 2, "Estops on the bus when `{line}` was written");
+    }
+
+    /// A link whose sends to one node fail once `failing` is set (a frame the socket refuses).
+    struct RefusingNode {
+        link: MemoryLink,
+        node: u8,
+        failing: Arc<std::sync::atomic::AtomicBool>,
+    }
+
+    impl Transport for RefusingNode {
+        fn iface(&self) -> &str {
+            self.link.iface()
+        }
+
+        async fn send(&self, frame: &RawFrame) -> std::io::Result<()> {
+            let to_node = frame.decode().is_ok_and(|(n, _)| n == self.node);
+            if to_node && self.failing.load(std::sync::atomic::Ordering::Relaxed) {
+                return Err(std::io::ErrorKind::BrokenPipe.into());
+            }
+            self.link.send(frame).await
+        }
+
+        async fn recv(&self) -> std::io::Result<Incoming> {
+            self.link.recv().await
+        }
+    }
+
+    /// A send that fails trips the bus task; the stop's other frames go out before anything is
+    /// logged — the trip's line and the failed sends' alike.
+    #[tokio::test(start_paused = true)]
+    async fn a_send_that_fails_during_a_stop_is_logged_after_the_stop() {
+        use tracing_subscriber::layer::SubscriberExt;
+        let failing = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let refusing = failing.clone();
+        let rig = rig_through(move |link| RefusingNode {
+            link,
+            node: 0,
+            failing: refusing,
+        })
+        .await;
+        let watch = EstopsAtEachLine {
+            bus: rig.bus.clone(),
+            host: rig.host,
+            lines: Arc::default(),
+        };
+        let _logging =
+            tracing::subscriber::set_default(tracing_subscriber::registry().with(watch.clone()));
+        tokio::time::sleep(ms(200)).await;
+        failing.store(true, std::sync::atomic::Ordering::Relaxed);
+        // The next keepalive to node 0 fails: an I/O fault.
+        tokio::time::sleep(OdriveSettings::default().keepalive()).await;
+        let status = rig.devices.counters.status.borrow().clone();
+        let fault = status.fault.expect("the failed send latched a fault");
+        assert!(fault.message.contains("cannot send to node 0"), "{fault:?}");
+        let lines = watch.lines.lock().unwrap().clone();
+        assert!(
+            lines.iter().any(|(t, _)| t.contains("CAN fault")),
+            "{lines:#?}"
+        );
+        // Node 0 refuses everything; node 1's Estop was out before the first line.
+        for (line, estops) in &lines {
+            assert_eq!(*estops, 1, "Estops on the bus when `{line}` was written");
         }
     }
 }
