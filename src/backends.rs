@@ -334,7 +334,7 @@ impl Backends {
         for (backend, roles) in self.selected(config)? {
             opened.push((backend.name(), backend.open(config, &roles)?));
         }
-        assemble(config, opened)
+        assemble(config, &mut opened)
     }
 
     /// Opens every role's backend, waiting for those that start up over a bus; `bus_log`
@@ -345,13 +345,35 @@ impl Backends {
         bus_log: Option<&Path>,
     ) -> Result<Opened, BackendError> {
         let mut opened = Vec::new();
+        let mut failed = None;
         for (backend, roles) in self.selected(config)? {
-            opened.push((
-                backend.name(),
-                backend.connect(config, &roles, bus_log).await?,
-            ));
+            match backend.connect(config, &roles, bus_log).await {
+                Ok(parts) => opened.push((backend.name(), parts)),
+                Err(e) => {
+                    failed = Some(e);
+                    break;
+                }
+            }
         }
-        assemble(config, opened)
+        let failed = match failed {
+            Some(e) => e,
+            None => match assemble(config, &mut opened) {
+                Ok(assembled) => return Ok(assembled),
+                Err(e) => e,
+            },
+        };
+        // A backend that started before the failure stops what it started once its devices are
+        // dropped (the ODrive bus task sets both axes idle, which may be in closed-loop control):
+        // that must be out before the error is returned, for the process exits on it.
+        let closing = Closing {
+            tasks: opened
+                .iter_mut()
+                .filter_map(|(_, parts)| parts.closing.take())
+                .collect(),
+        };
+        drop(opened);
+        closing.finish().await;
+        Err(failed)
     }
 
     /// [`Backend::outputs_off`] of the motors' backend.
@@ -372,19 +394,19 @@ fn describe(roles: &[Role]) -> String {
     }
 }
 
-/// Hands each role the device its backend opened for it, and opens the joystick.
+/// Hands each role the device its backend opened for it, and opens the joystick. On a failure
+/// the devices handed out so far are dropped, and what is left in `opened` (the closing tasks
+/// among it) is the caller's.
 fn assemble(
     config: &BedsideSettings,
-    mut opened: Vec<(&str, Parts)>,
+    opened: &mut [(&str, Parts)],
 ) -> Result<Opened, BackendError> {
     Ok(Opened {
         devices: Devices {
-            counters: take(config, &mut opened, Role::Counters, |p| &mut p.counters)?,
-            motors: take(config, &mut opened, Role::Motors, |p| &mut p.motors)?,
-            bumpers: take(config, &mut opened, Role::Bumpers, |p| &mut p.bumpers)?,
-            range_finders: take(config, &mut opened, Role::RangeFinders, |p| {
-                &mut p.range_finders
-            })?,
+            counters: take(config, opened, Role::Counters, |p| &mut p.counters)?,
+            motors: take(config, opened, Role::Motors, |p| &mut p.motors)?,
+            bumpers: take(config, opened, Role::Bumpers, |p| &mut p.bumpers)?,
+            range_finders: take(config, opened, Role::RangeFinders, |p| &mut p.range_finders)?,
             joystick: joystick::open(config)?,
         },
         sim: opened.iter_mut().find_map(|(_, p)| p.sim.take()),
@@ -469,4 +491,94 @@ pub async fn connect(
     can_log: Option<&Path>,
 ) -> Result<Opened, BackendError> {
     Backends::builtin().connect(config, can_log).await
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bedside_runtime::hal::{CounterReading, DriveCommand, HalFuture};
+    use bedside_runtime::wheels::WheelPair;
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::time::Duration;
+
+    /// A backend on a bus, as the ODrive's: its closing task sets the drives idle once its
+    /// devices are gone, which takes a moment (`idled` says when it has).
+    struct OnABus {
+        idled: Arc<AtomicBool>,
+    }
+
+    struct Counters;
+    /// Holds the sender the closing task waits on: dropped with the motors.
+    struct Motors {
+        _held: tokio::sync::oneshot::Sender<()>,
+    }
+
+    impl WheelCounters for Counters {
+        fn read(&mut self) -> HalFuture<'_, CounterReading> {
+            HalFuture::from(std::future::ready(Ok(CounterReading {
+                counts: WheelPair::splat(0),
+                taken_at: tokio::time::Instant::now(),
+            })))
+        }
+    }
+
+    impl WheelMotors for Motors {
+        fn command(&mut self, _: WheelPair<DriveCommand>) -> HalFuture<'_, ()> {
+            HalFuture::from(std::future::ready(Ok(())))
+        }
+    }
+
+    impl Backend for OnABus {
+        fn name(&self) -> &'static str {
+            "on-a-bus"
+        }
+
+        fn serves(&self) -> &'static [Role] {
+            &[Role::Counters, Role::Motors]
+        }
+
+        fn check(&self, _: &BedsideSettings, _: &[Role], _: &mut Checker) {}
+
+        fn open(&self, _: &BedsideSettings, _: &[Role]) -> Result<Parts, BackendError> {
+            let (motors_held, motors_gone) = tokio::sync::oneshot::channel::<()>();
+            let idled = self.idled.clone();
+            let closing = tokio::spawn(async move {
+                let _ = motors_gone.await;
+                tokio::time::sleep(Duration::from_millis(10)).await;
+                idled.store(true, Ordering::SeqCst);
+            });
+            Ok(Parts {
+                counters: Some(Box::new(Counters)),
+                motors: Some(Box::new(Motors { _held: motors_held })),
+                closing: Some(closing),
+                ..Parts::default()
+            })
+        }
+    }
+
+    /// Issue 25, item 13: a backend that came up (the ODrive axes in closed loop) and a later
+    /// failure to open (here the joystick's recording) returned at once, and the process exited
+    /// before the bus task had set the axes idle. The closing tasks finish before the error.
+    #[tokio::test(start_paused = true)]
+    async fn a_failure_after_a_backend_started_waits_for_it_to_stop_what_it_started() {
+        let idled = Arc::new(AtomicBool::new(false));
+        let backends = Backends::builtin().with(OnABus {
+            idled: idled.clone(),
+        });
+        let mut config = crate::bench::hermetic_defaults().expect("the defaults");
+        config.backend = toml::from_str(
+            "counters = \"on-a-bus\"\nmotors = \"on-a-bus\"\n\
+             joystick = { kind = \"script\", path = \"/nonexistent/drive.jsonl\" }\n",
+        )
+        .expect("[backend] parses");
+        let Err(error) = backends.connect(&config, None).await else {
+            panic!("the missing recording must fail the open")
+        };
+        assert!(matches!(error, BackendError::JoystickScript(_)), "{error}");
+        assert!(
+            idled.load(Ordering::SeqCst),
+            "returned before the started backend had stopped what it started"
+        );
+    }
 }
