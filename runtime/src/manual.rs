@@ -5,7 +5,7 @@
 
 use crate::controller::{ControllerConfig, samples_covering};
 use crate::hal::DriveCommand;
-use crate::wheels::WheelPair;
+use crate::wheels::{Wheel, WheelPair};
 use std::collections::VecDeque;
 
 /// How stick deflection becomes motion.
@@ -65,30 +65,74 @@ const SPEED_KI: f64 = 0.01;
 /// the proportional term would chatter between full brake and push every millisecond.
 const SPEED_WINDOW_S: f64 = 0.05;
 
+/// How long a wheel's reference must have stood at its setpoint before the integral takes the
+/// speed error in: about three time constants of the simulator's motors (80 ms), by when a
+/// wheel that the ramp left behind has caught up by itself.
+///
+/// The integral is the wheel's position lag, and a lag it has taken in is made up by running
+/// faster than the reference. A wheel lags a ramp by its time constant times the acceleration
+/// (24 mm/s here) while it ramps and for a few time constants after: integrating that made the
+/// wheels overshoot the 200 mm/s limit by 11 % (issue 25, item 14). What is left once the wheel
+/// has settled is friction and load, which is what the integral is for.
+const SETTLE_S: f64 = 0.25;
+
+/// The share below each wheel's setpoint the loop aims at: a setpoint is a ceiling (the stick's
+/// speed limit), and a regulator holding a speed exactly there goes over it by what a sudden
+/// drop in load (a castor swinging round, a bump passed) makes the wheel gain before the loop
+/// takes it back. On the realistic simulator (`config/sim-realistic.toml`, seeds 1–4) that was up
+/// to 8 % over 0.1 s with the setpoint as the aim (`tests/speed_limits.rs`); 10 % keeps those
+/// peaks under the limit with a little to spare, on every platform measured there.
+pub const SPEED_HEADROOM: f64 = 0.1;
+
+/// One wheel's loop.
+#[derive(Debug, Clone, Copy, Default)]
+struct WheelLoop {
+    /// Ramps toward the setpoint (less the headroom) at the controller's acceleration.
+    reference_mm_s: f64,
+    /// The reference's own travel (mm): where the wheel would be had it followed it exactly.
+    reference_travel_mm: f64,
+    /// Samples the reference has stood at its setpoint.
+    settled_samples: u32,
+    /// Integral of the speed error once settled: how far (mm) the wheel lags its reference.
+    lag_mm: f64,
+}
+
+/// The counts and the references' travel at one sample.
+#[derive(Debug, Clone, Copy)]
+struct Mark {
+    counts: WheelPair<i64>,
+    reference_travel_mm: WheelPair<f64>,
+}
+
 /// The per-wheel speed loop for manual driving: each wheel's reference ramps toward its setpoint
-/// at the controller's acceleration, and a PI loop on the measured speed adds to the feed-forward
-/// command. Created afresh each time manual driving starts, so its integrators start from zero
-/// (after a fault reset, too).
+/// (less [`SPEED_HEADROOM`]) at the controller's acceleration, and a PI loop on the measured
+/// speed adds to the feed-forward command. The speed error compares like with like: the wheel's
+/// travel over the speed window with the reference's over the same window, so the window's own
+/// delay (half of it) is not taken for a lag the loop must push against — at a 100 ms period
+/// that push alone overshot the limit by 9 %. The integral takes the error in only once the
+/// reference has settled ([`SETTLE_S`]), and starts again from zero when a wheel's reference
+/// changes direction (friction changes side with it). Created afresh each time manual driving
+/// starts, so its integrators start from zero (after a fault reset, too).
 #[derive(Debug, Clone)]
 pub struct ManualController {
     params: ControllerConfig,
-    reference_mm_s: WheelPair<f64>,
-    /// Integral of the speed error: how far (mm) each wheel lags its reference.
-    lag_mm: WheelPair<f64>,
-    /// The counts of the last samples, oldest first: the speed window, up to `window + 1` long.
-    recent_counts: VecDeque<WheelPair<i64>>,
+    wheels: WheelPair<WheelLoop>,
+    /// The last samples, oldest first: the speed window, up to `window` long.
+    recent: VecDeque<Mark>,
     /// Samples in [`SPEED_WINDOW_S`].
     window: usize,
+    /// Samples in [`SETTLE_S`].
+    settle_samples: u32,
 }
 
 impl ManualController {
     pub fn new(params: ControllerConfig) -> Self {
         Self {
             params,
-            reference_mm_s: WheelPair::splat(0.0),
-            lag_mm: WheelPair::splat(0.0),
-            recent_counts: VecDeque::new(),
+            wheels: WheelPair::splat(WheelLoop::default()),
+            recent: VecDeque::new(),
             window: samples_covering(SPEED_WINDOW_S, params.period_s) as usize,
+            settle_samples: samples_covering(SETTLE_S, params.period_s),
         }
     }
 
@@ -99,53 +143,96 @@ impl ManualController {
         setpoint_mm_s: WheelPair<f64>,
     ) -> WheelPair<DriveCommand> {
         let p = self.params;
-        let max_change = p.accel_mm_s2 * p.period_s;
-        self.reference_mm_s = self.reference_mm_s.zip_with(setpoint_mm_s, |r, s| {
-            let s = if s.is_finite() { s } else { 0.0 };
-            r + (s - r).clamp(-max_change, max_change)
-        });
+        let now = Mark {
+            counts,
+            reference_travel_mm: self.wheels.map(|w| w.reference_travel_mm),
+        };
         // The first sample has no speed measurement yet: feed-forward only. Until the window is
         // full the speed is measured over the samples there are.
-        let error = match self.recent_counts.front() {
-            Some(&oldest) => {
-                let span_s = self.recent_counts.len() as f64 * p.period_s;
-                self.reference_mm_s.zip_with(counts.since(oldest), |r, n| {
-                    r - n as f64 * p.mm_per_pulse / span_s
-                })
+        let error = match self.recent.front() {
+            Some(then) => {
+                let span_s = self.recent.len() as f64 * p.period_s;
+                let wanted = now
+                    .reference_travel_mm
+                    .zip_with(then.reference_travel_mm, |a, b| (a - b) / span_s);
+                let measured = counts
+                    .since(then.counts)
+                    .map(|n| n as f64 * p.mm_per_pulse / span_s);
+                wanted.zip_with(measured, |r, v| r - v)
             }
             None => WheelPair::splat(0.0),
         };
-        if self.recent_counts.len() == self.window {
-            self.recent_counts.pop_front();
+        if self.recent.len() == self.window {
+            self.recent.pop_front();
         }
-        self.recent_counts.push_back(counts);
-        // Anti-windup: the integral alone never asks for more than full drive.
-        let limit = 1.0 / SPEED_KI;
-        self.lag_mm = self
-            .lag_mm
-            .zip_with(error, |s, e| (s + e * p.period_s).clamp(-limit, limit));
-        let (reference, lag) = (self.reference_mm_s, self.lag_mm);
-        WheelPair::new(
-            self.command(reference.left, error.left, lag.left),
-            self.command(reference.right, error.right, lag.right),
-        )
+        self.recent.push_back(now);
+        let mut command = WheelPair::splat(DriveCommand::STOP);
+        for wheel in Wheel::BOTH {
+            let setpoint = *setpoint_mm_s.get(wheel);
+            let aim = if setpoint.is_finite() {
+                setpoint * (1.0 - SPEED_HEADROOM)
+            } else {
+                0.0
+            };
+            *command.get_mut(wheel) =
+                self.wheels
+                    .get_mut(wheel)
+                    .step(&p, self.settle_samples, aim, *error.get(wheel));
+        }
+        command
     }
+}
 
-    fn command(&self, reference_mm_s: f64, error_mm_s: f64, lag_mm: f64) -> DriveCommand {
-        if reference_mm_s == 0.0 {
-            // Asked to stand still: no integral push against a wheel at rest.
-            return DriveCommand::STOP;
+impl WheelLoop {
+    /// One sample toward `aim_mm_s`, with the speed error over the window.
+    fn step(
+        &mut self,
+        p: &ControllerConfig,
+        settle_samples: u32,
+        aim_mm_s: f64,
+        error_mm_s: f64,
+    ) -> DriveCommand {
+        let max_change = p.accel_mm_s2 * p.period_s;
+        let before = self.reference_mm_s;
+        self.reference_mm_s += (aim_mm_s - before).clamp(-max_change, max_change);
+        if before * self.reference_mm_s <= 0.0 {
+            self.lag_mm = 0.0;
         }
-        let feed_forward = reference_mm_s / self.params.full_command_speed_mm_s;
-        let fraction = feed_forward + SPEED_KP * error_mm_s + SPEED_KI * lag_mm;
-        // Never drive a wheel against its reference direction.
-        let fraction = if reference_mm_s > 0.0 {
-            fraction.max(0.0)
+        self.settled_samples = if self.reference_mm_s == aim_mm_s {
+            self.settled_samples.saturating_add(1)
         } else {
-            fraction.min(0.0)
+            0
         };
-        DriveCommand::new(fraction)
+        if self.settled_samples >= settle_samples {
+            // Anti-windup: the integral alone never asks for more than full drive.
+            let limit = 1.0 / SPEED_KI;
+            self.lag_mm = (self.lag_mm + error_mm_s * p.period_s).clamp(-limit, limit);
+        }
+        self.reference_travel_mm += self.reference_mm_s * p.period_s;
+        command(p, self.reference_mm_s, error_mm_s, self.lag_mm)
     }
+}
+
+/// The drive command: feed-forward plus the PI terms, never against the reference's direction.
+fn command(
+    p: &ControllerConfig,
+    reference_mm_s: f64,
+    error_mm_s: f64,
+    lag_mm: f64,
+) -> DriveCommand {
+    if reference_mm_s == 0.0 {
+        // Asked to stand still: no integral push against a wheel at rest.
+        return DriveCommand::STOP;
+    }
+    let feed_forward = reference_mm_s / p.full_command_speed_mm_s;
+    let fraction = feed_forward + SPEED_KP * error_mm_s + SPEED_KI * lag_mm;
+    // Never drive a wheel against its reference direction.
+    let fraction = if reference_mm_s > 0.0 {
+        fraction.max(0.0)
+    } else {
+        fraction.min(0.0)
+    };
+    DriveCommand::new(fraction)
 }
 
 #[cfg(test)]
@@ -204,8 +291,9 @@ mod tests {
             command.right.fraction() > command.left.fraction() * 1.4,
             "{command:?}"
         );
+        let aim = 200.0 * (1.0 - SPEED_HEADROOM);
         assert!(
-            (speed.left - 200.0).abs() < 25.0 && (speed.right - 200.0).abs() < 25.0,
+            (speed.left - aim).abs() < 10.0 && (speed.right - aim).abs() < 10.0,
             "{speed:?}"
         );
     }
@@ -219,8 +307,9 @@ mod tests {
             let mut p = params();
             p.period_s = period_s;
             let (speed, _, commands) = run_loaded_plant(p, 10.0);
+            let aim = 200.0 * (1.0 - SPEED_HEADROOM);
             assert!(
-                (speed.left - 200.0).abs() < 25.0 && (speed.right - 200.0).abs() < 25.0,
+                (speed.left - aim).abs() < 10.0 && (speed.right - aim).abs() < 10.0,
                 "{period_s} s: {speed:?}"
             );
             let last_second = &commands[commands.len() - (1.0 / period_s) as usize..];
@@ -233,7 +322,7 @@ mod tests {
 
     /// A plant whose right wheel gives only 60 % of the speed its command asks for (a load), driven
     /// at 200 mm/s for `seconds`: the integral makes up for the load, so both wheels reach the
-    /// setpoint. Returns the speeds, the last command and the right wheel's command at every
+    /// speed the loop aims at. Returns the speeds, the last command and the right wheel's command at every
     /// sample.
     fn run_loaded_plant(
         p: ControllerConfig,
@@ -272,5 +361,60 @@ mod tests {
             last = c.step(counts, WheelPair::splat(0.0));
         }
         assert!(last.left.is_stop() && last.right.is_stop(), "{last:?}");
+    }
+
+    /// Issue 25, item 14: the integral took in the lag a wheel has behind a ramp and made it up
+    /// by running faster than the limit (11 % over 0.1 s on the simulator). On a plant with the
+    /// simulator's motors — 80 ms time constant, 2 % friction, one wheel under a 40 % load — a
+    /// run to full speed, down to half, up again and into full reverse never goes past the full
+    /// speed over any 0.1 s, at 1, 50 and 100 ms periods.
+    #[test]
+    fn no_wheel_ever_runs_faster_than_the_fastest_setpoint() {
+        let phases = [(200.0, 3.0), (100.0, 2.0), (200.0, 2.0), (-200.0, 4.0)];
+        for period_s in [0.001, 0.05, 0.1] {
+            let mut p = params();
+            p.period_s = period_s;
+            let mut c = ManualController::new(p);
+            // 1 ms physics; the loop samples every `period_s`.
+            let dt = 0.001;
+            let per_sample = (period_s / dt).round() as usize;
+            let gain = WheelPair::new(1.0, 0.6);
+            let (tau_s, friction) = (0.08, 0.02);
+            let mut speed = WheelPair::splat(0.0_f64);
+            let mut travel = WheelPair::splat(0.0_f64);
+            let mut command = WheelPair::splat(DriveCommand::STOP);
+            // Each wheel's travel every millisecond.
+            let mut track: Vec<WheelPair<f64>> = Vec::new();
+            let mut step = 0;
+            for (setpoint, seconds) in phases {
+                for _ in 0..(seconds / dt).round() as usize {
+                    if step % per_sample == 0 {
+                        let counts = travel.map(|t| (t / 2.0).floor() as i64);
+                        command = c.step(counts, WheelPair::splat(setpoint));
+                    }
+                    step += 1;
+                    let target = command.zip_with(gain, |u, g| {
+                        let u = u.fraction();
+                        500.0 * g * u.signum() * (u.abs() - friction).max(0.0)
+                    });
+                    speed =
+                        speed.zip_with(target, |v, t| v + (t - v) * (1.0 - (-dt / tau_s).exp()));
+                    travel = travel.zip_with(speed, |x, v| x + v * dt);
+                    track.push(travel);
+                }
+            }
+            // The limit is the fastest setpoint (the stick's): no 0.1 s goes faster.
+            let (window, limit) = (100, 200.0);
+            for end in window..track.len() {
+                let (now, then) = (track[end], track[end - window]);
+                for (a, b) in [(then.left, now.left), (then.right, now.right)] {
+                    let over_window = (b - a).abs() / (window as f64 * dt);
+                    assert!(
+                        over_window <= limit,
+                        "{period_s} s, at {end} ms: {over_window:.1} mm/s over 0.1 s (limit {limit})"
+                    );
+                }
+            }
+        }
     }
 }
