@@ -22,6 +22,7 @@ mod missions;
 mod read_body;
 mod serve;
 mod session;
+mod slots;
 pub mod status;
 pub mod stops;
 pub mod voice;
@@ -73,7 +74,8 @@ pub struct ApiSettings {
     /// Origins (`http://host[:port]`) of web pages served elsewhere that may call the API;
     /// the API's own origin always may. Empty: no other page may.
     pub allowed_origins: Vec<String>,
-    /// Connections served at once; past it a connection gets 503 and is closed.
+    /// Connections served at once. At the cap a new connection takes the slot of the oldest one
+    /// holding no request (`slots.rs`); only when every one holds a request does it get 503.
     pub max_connections: usize,
     /// Status streams (`GET /status/stream`) open at once; past it 503.
     pub max_status_streams: usize,
@@ -333,7 +335,7 @@ pub fn router(mut state: ApiState, settings: &ApiSettings) -> Router {
         .route("/queue/resume", post(stops::resume))
         .route("/queue/clear-finished", post(missions::clear_finished))
         .route("/pose/confirm", post(missions::confirm_pose))
-        .route("/estop", post(stops::estop))
+        .route(auth::ESTOP_PATH, post(stops::estop))
         .route("/voice/heard", post(voice::heard))
         .route("/faults/reset", post(stops::reset))
         .route("/home/arrived", post(stops::at_home))
