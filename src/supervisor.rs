@@ -70,6 +70,8 @@ pub struct Robot {
     /// drive through this too).
     pub plans: PlanGate,
     pub missions: MissionHandle,
+    /// The counters' own report of what is wrong with them (the sampler's condition).
+    counters: tokio::sync::watch::Receiver<bedside_runtime::actors::Condition>,
     /// One watcher per actor, holding the actor's `JoinHandle`: ends when the actor ends.
     tasks: JoinSet<&'static str>,
     /// Every actor, in the order they were started (shutdown ends them in reverse).
@@ -144,11 +146,18 @@ impl Robot {
         match first {
             Ok(Ok(_)) => Ok(robot),
             _ => {
-                let safety = robot.watchdog.safety();
+                // The root cause: what the watchdog latched, or — when its latch has not come in
+                // yet — what the counters reported themselves (a CAN node's lost estimates, say).
+                let cause = robot
+                    .watchdog
+                    .safety()
+                    .fault()
+                    .map(ToString::to_string)
+                    .or_else(|| robot.counters.borrow().as_ref().map(ToString::to_string));
                 robot.shutdown().await;
                 Err(StartError::NoSamples {
                     waited_ms: bound.as_millis() as u64,
-                    fault: safety.fault().map(ToString::to_string),
+                    fault: cause,
                 })
             }
         }
@@ -186,6 +195,7 @@ impl Robot {
         // The conditions the sampler and the motion actor observe, which the watchdog consults
         // before a reset: made first, like the samples, so the watchdog can hold them.
         let (counters_condition, counters_seen) = condition_channel();
+        let counters = counters_seen.clone();
         let (drives_condition, drives_seen) = condition_channel();
         let (watchdog, task) = spawn_watchdog(
             watchdog_config,
@@ -343,6 +353,7 @@ impl Robot {
             authority,
             plans,
             missions,
+            counters,
             tasks: actors.watchers,
             actors: actors.started,
             control_thread,

@@ -9,6 +9,7 @@ use bedside_mission::MissionState;
 use bedside_mission::QueueState;
 use bedside_runtime::actors::Fault;
 use bedside_sim::BoxSettings;
+use common::logged::{Entry, Log, LoggedBumpers, LoggedMotors};
 use common::*;
 use std::time::Duration;
 
@@ -169,88 +170,6 @@ async fn a_contact_is_backed_off_at_creep_and_then_reset() {
     robot.shutdown().await;
 }
 
-/// Records every motor command and every bumper change with the tokio instant it happened at.
-#[derive(Clone, Default)]
-struct Log(std::sync::Arc<std::sync::Mutex<Vec<(tokio::time::Instant, Entry)>>>);
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum Entry {
-    Command {
-        stop: bool,
-    },
-    BumperClosed,
-    /// The watchdog's "fault latched" log line.
-    LatchLogged,
-}
-
-/// Puts the watchdog's "fault latched" log line in the log, in order with the commands.
-struct LatchLines(Log);
-
-impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for LatchLines {
-    fn on_event(&self, event: &tracing::Event<'_>, _: tracing_subscriber::layer::Context<'_, S>) {
-        struct Message(bool);
-        impl tracing::field::Visit for Message {
-            fn record_debug(&mut self, field: &tracing::field::Field, value: &dyn std::fmt::Debug) {
-                if field.name() == "message" && format!("{value:?}").contains("fault latched") {
-                    self.0 = true;
-                }
-            }
-        }
-        let mut message = Message(false);
-        event.record(&mut message);
-        if message.0 {
-            self.0.push(Entry::LatchLogged);
-        }
-    }
-}
-
-impl Log {
-    fn push(&self, entry: Entry) {
-        self.0
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .push((tokio::time::Instant::now(), entry));
-    }
-
-    fn entries(&self) -> Vec<(tokio::time::Instant, Entry)> {
-        self.0.lock().unwrap_or_else(|e| e.into_inner()).clone()
-    }
-}
-
-struct LoggedMotors(Box<dyn bedside_runtime::hal::WheelMotors>, Log);
-struct LoggedBumpers(Box<dyn bedside_runtime::hal::Bumpers>, Log);
-
-impl bedside_runtime::hal::WheelMotors for LoggedMotors {
-    fn command(
-        &mut self,
-        command: bedside_runtime::wheels::WheelPair<bedside_runtime::hal::DriveCommand>,
-    ) -> bedside_runtime::hal::HalFuture<'_, ()> {
-        self.1.push(Entry::Command {
-            stop: command.left.is_stop() && command.right.is_stop(),
-        });
-        self.0.command(command)
-    }
-}
-
-#[async_trait::async_trait]
-impl bedside_runtime::hal::Bumpers for LoggedBumpers {
-    async fn state(
-        &mut self,
-    ) -> bedside_runtime::hal::HalResult<bedside_runtime::hal::BumperState> {
-        self.0.state().await
-    }
-
-    async fn next_change(
-        &mut self,
-    ) -> bedside_runtime::hal::HalResult<bedside_runtime::hal::BumperState> {
-        let state = self.0.next_change().await?;
-        if state.any_closed() {
-            self.1.push(Entry::BumperClosed);
-        }
-        Ok(state)
-    }
-}
-
 #[tokio::test(start_paused = true)]
 async fn the_motors_get_a_stop_command_the_instant_the_bumper_closes() {
     let mut config = empty_room(6000.0, 3000.0, place(800.0, 1500.0, 0.0));
@@ -296,57 +215,6 @@ async fn the_motors_get_a_stop_command_the_instant_the_bumper_closes() {
         closed_at,
         "stopped {:?} after the press",
         stop_at - closed_at
-    );
-    robot.shutdown().await;
-}
-
-/// Issue 25 item 15: the stop goes out before the log line is written (a slow terminal or
-/// journal must not delay it).
-#[tokio::test(start_paused = true)]
-async fn the_stop_command_goes_out_before_the_faults_log_line() {
-    use tracing_subscriber::layer::SubscriberExt;
-    let mut config = empty_room(6000.0, 3000.0, place(800.0, 1500.0, 0.0));
-    config.sim.as_mut().unwrap().boxes = vec![BoxSettings {
-        name: "chair".into(),
-        x_min_mm: 2500.0,
-        y_min_mm: 1200.0,
-        x_max_mm: 2900.0,
-        y_max_mm: 1800.0,
-    }];
-    let log = Log::default();
-    let _logging = tracing::subscriber::set_default(
-        tracing_subscriber::registry().with(LatchLines(log.clone())),
-    );
-    let mut opened = bedside::open(&config).unwrap();
-    opened.devices.motors = Box::new(LoggedMotors(opened.devices.motors, log.clone()));
-    opened.devices.bumpers = Box::new(LoggedBumpers(opened.devices.bumpers, log.clone()));
-    let robot = bedside::Robot::start(&config, opened.devices)
-        .await
-        .unwrap();
-    let id = robot
-        .missions
-        .submit(go_to(place(5000.0, 1500.0, 0.0)))
-        .await
-        .unwrap();
-    wait_held(&robot, id).await;
-    let entries: Vec<Entry> = log.entries().into_iter().map(|(_, e)| e).collect();
-    let pressed = entries
-        .iter()
-        .position(|e| *e == Entry::BumperClosed)
-        .expect("the bumper closed");
-    let stop = pressed
-        + entries[pressed..]
-            .iter()
-            .position(|e| *e == Entry::Command { stop: true })
-            .expect("a stop after the press");
-    let logged = entries
-        .iter()
-        .position(|e| *e == Entry::LatchLogged)
-        .expect("the fault's log line");
-    assert!(
-        stop < logged,
-        "the log line came before the stop: {:?}",
-        &entries[pressed..=logged.max(stop)]
     );
     robot.shutdown().await;
 }

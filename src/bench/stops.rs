@@ -77,7 +77,11 @@ struct Probe {
 
 impl WheelMotors for Probe {
     fn command(&mut self, command: WheelPair<DriveCommand>) -> HalFuture<'_, ()> {
-        let size = command.left.fraction().abs().max(command.right.fraction().abs());
+        let size = command
+            .left
+            .fraction()
+            .abs()
+            .max(command.right.fraction().abs());
         if let Ok(mut log) = self.log.lock() {
             log.push((Instant::now(), size));
         }
@@ -171,7 +175,10 @@ fn cli(base: &str, args: &[&str]) -> Result<(), String> {
 impl Rig {
     async fn start(config: &BedsideSettings) -> Result<Rig, String> {
         let mut opened = crate::open(config).map_err(|e| e.to_string())?;
-        let sim = opened.sim.clone().ok_or("the stops bench needs the simulator")?;
+        let sim = opened
+            .sim
+            .clone()
+            .ok_or("the stops bench needs the simulator")?;
         let log = CommandLog::default();
         opened.devices.motors = Box::new(Probe {
             inner: opened.devices.motors,
@@ -214,7 +221,11 @@ impl Rig {
             // Full forward on the pad, renewed by the trial itself.
             http(&self.base, "/manual/drive", pad(0.8))?;
         } else {
-            let place = if self.outbound { far_place(&self.config) } else { "home".into() };
+            let place = if self.outbound {
+                far_place(&self.config)
+            } else {
+                "home".into()
+            };
             self.outbound = !self.outbound;
             self.robot
                 .missions
@@ -241,7 +252,11 @@ impl Rig {
     }
 
     /// Sends the stop through `interface` and times it.
-    async fn trial(&mut self, interface: Interface, cruise: f64) -> Result<(Duration, Duration, f64), String> {
+    async fn trial(
+        &mut self,
+        interface: Interface,
+        cruise: f64,
+    ) -> Result<(Duration, Duration, f64), String> {
         self.drive_at_speed(cruise, interface.manual()).await?;
         let before = self
             .log
@@ -254,8 +269,14 @@ impl Rig {
         let from = self.robot.odometer.pose();
         let asked = Instant::now();
         match interface {
-            Interface::HttpEstop => http(&self.base, "/estop", serde_json::json!({"reason": "bench"}))?,
-            Interface::HttpPause => http(&self.base, "/queue/pause", serde_json::json!({"reason": "bench"}))?,
+            Interface::HttpEstop => {
+                http(&self.base, "/estop", serde_json::json!({"reason": "bench"}))?
+            }
+            Interface::HttpPause => http(
+                &self.base,
+                "/queue/pause",
+                serde_json::json!({"reason": "bench"}),
+            )?,
             Interface::CliEstop => cli(&self.base, &["estop", "--reason", "bench"])?,
             Interface::CliPause => cli(&self.base, &["pause", "--reason", "bench"])?,
             Interface::Spoken => {
@@ -264,9 +285,11 @@ impl Rig {
                     .await
                     .map_err(|e| e.message)?;
             }
-            Interface::PadLetGo => {
-                http(&self.base, "/manual/drive/stop", serde_json::json!({"client": "bench"}))?
-            }
+            Interface::PadLetGo => http(
+                &self.base,
+                "/manual/drive/stop",
+                serde_json::json!({"client": "bench"}),
+            )?,
             Interface::PadLeaseLapses => {}
         }
         // The first command at or after the request that stops or brakes.
@@ -306,10 +329,19 @@ impl Rig {
     async fn recover(&mut self, interface: Interface) -> Result<(), String> {
         let authority = &self.robot.authority;
         if interface.manual() {
-            authority.give_back("the bench").await.map_err(|e| e.to_string())?;
+            authority
+                .give_back("the bench")
+                .await
+                .map_err(|e| e.to_string())?;
         } else {
-            authority.reset("the bench").await.map_err(|e| e.to_string())?;
-            authority.resume("the bench").await.map_err(|e| e.to_string())?;
+            authority
+                .reset("the bench")
+                .await
+                .map_err(|e| e.to_string())?;
+            authority
+                .resume("the bench")
+                .await
+                .map_err(|e| e.to_string())?;
             self.robot
                 .missions
                 .wait_idle()
@@ -379,7 +411,11 @@ impl Drop for Load {
 }
 
 /// Runs the bench on `config` (the simulator, in real time).
-pub async fn run(config: &BedsideSettings, options: &Options, progress: &dyn Fn(&str)) -> Result<Report, String> {
+pub async fn run(
+    config: &BedsideSettings,
+    options: &Options,
+    progress: &dyn Fn(&str),
+) -> Result<Report, String> {
     let _load = Load::start(options.load);
     let mut rig = Rig::start(config).await?;
     let cruise = config.controller.max_speed_mm_s;
@@ -459,15 +495,19 @@ async fn soak(rig: &mut Rig, length: Duration, progress: &dyn Fn(&str)) -> Resul
     let cruise = rig.config.controller.max_speed_mm_s;
     rig.drive_at_speed(cruise, false).await?;
     let last_known = rig.robot.odometer.pose();
-    rig.sim.inject(SimFault::DelayedCounters { delay_ms: 60_000 });
+    rig.sim
+        .inject(SimFault::DelayedCounters { delay_ms: 60_000 });
     let mut safety = rig.robot.watchdog.subscribe();
-    let fault = tokio::time::timeout(Duration::from_secs(10), safety.wait_for(|s| s.fault().is_some()))
-        .await
-        .map_err(|_| "the silent counters were not caught within 10 s".to_string())?
-        .map_err(|e| e.to_string())?
-        .fault()
-        .map(ToString::to_string)
-        .unwrap_or_default();
+    let fault = tokio::time::timeout(
+        Duration::from_secs(10),
+        safety.wait_for(|s| s.fault().is_some()),
+    )
+    .await
+    .map_err(|_| "the silent counters were not caught within 10 s".to_string())?
+    .map_err(|e| e.to_string())?
+    .fault()
+    .map(ToString::to_string)
+    .unwrap_or_default();
     tokio::time::sleep(Duration::from_secs(2)).await;
     let blind = (rig.sim.true_pose().position() - last_known.position()).norm();
     let bound = crate::supervisor::stale_bounds(&rig.config).blind_travel_mm;

@@ -3,6 +3,7 @@
 #![allow(dead_code)] // each test binary uses a different part
 
 pub mod cli;
+pub mod logged;
 
 pub mod raw_http;
 pub mod runtime;

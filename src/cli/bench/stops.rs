@@ -39,7 +39,10 @@ pub fn main(args: StopsArgs) -> ExitCode {
         soak: args.soak_minutes.map(|m| Duration::from_secs(m * 60)),
         load: args.load as usize,
     };
-    let runtime = match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+    {
         Ok(runtime) => runtime,
         Err(e) => {
             eprintln!("cannot start the async runtime: {e}");

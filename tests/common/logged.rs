@@ -1,0 +1,84 @@
+//! Devices that log what they are given and see, with the tokio instant, beside the log lines
+//! that matter: what a test checks the order of.
+
+/// Records every motor command and every bumper change with the tokio instant it happened at.
+#[derive(Clone, Default)]
+pub struct Log(std::sync::Arc<std::sync::Mutex<Vec<(tokio::time::Instant, Entry)>>>);
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Entry {
+    Command {
+        stop: bool,
+    },
+    BumperClosed,
+    /// The watchdog's "fault latched" log line.
+    LatchLogged,
+}
+
+pub struct LoggedMotors(pub Box<dyn bedside_runtime::hal::WheelMotors>, pub Log);
+pub struct LoggedBumpers(pub Box<dyn bedside_runtime::hal::Bumpers>, pub Log);
+
+impl bedside_runtime::hal::WheelMotors for LoggedMotors {
+    fn command(
+        &mut self,
+        command: bedside_runtime::wheels::WheelPair<bedside_runtime::hal::DriveCommand>,
+    ) -> bedside_runtime::hal::HalFuture<'_, ()> {
+        self.1.push(Entry::Command {
+            stop: command.left.is_stop() && command.right.is_stop(),
+        });
+        self.0.command(command)
+    }
+}
+
+#[async_trait::async_trait]
+impl bedside_runtime::hal::Bumpers for LoggedBumpers {
+    async fn state(
+        &mut self,
+    ) -> bedside_runtime::hal::HalResult<bedside_runtime::hal::BumperState> {
+        self.0.state().await
+    }
+
+    async fn next_change(
+        &mut self,
+    ) -> bedside_runtime::hal::HalResult<bedside_runtime::hal::BumperState> {
+        let state = self.0.next_change().await?;
+        if state.any_closed() {
+            self.1.push(Entry::BumperClosed);
+        }
+        Ok(state)
+    }
+}
+
+/// Puts the watchdog's "fault latched" log line in the log, in order with the commands.
+pub struct LatchLines(pub Log);
+
+impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for LatchLines {
+    fn on_event(&self, event: &tracing::Event<'_>, _: tracing_subscriber::layer::Context<'_, S>) {
+        struct Message(bool);
+        impl tracing::field::Visit for Message {
+            fn record_debug(&mut self, field: &tracing::field::Field, value: &dyn std::fmt::Debug) {
+                if field.name() == "message" && format!("{value:?}").contains("fault latched") {
+                    self.0 = true;
+                }
+            }
+        }
+        let mut message = Message(false);
+        event.record(&mut message);
+        if message.0 {
+            self.0.push(Entry::LatchLogged);
+        }
+    }
+}
+
+impl Log {
+    pub fn push(&self, entry: Entry) {
+        self.0
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .push((tokio::time::Instant::now(), entry));
+    }
+
+    pub fn entries(&self) -> Vec<(tokio::time::Instant, Entry)> {
+        self.0.lock().unwrap_or_else(|e| e.into_inner()).clone()
+    }
+}
