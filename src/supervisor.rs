@@ -191,7 +191,9 @@ impl Robot {
             history: !stored.records.is_empty() || stored.has_moved || !stops.is_empty(),
             moved: stored.has_moved,
         };
-        let (seed, permit) = AuthoritySeed::new(MotionAuthority::restored(stops, &restart));
+        let machine = MotionAuthority::restored(stops, &restart)
+            .started_at(bedside_runtime::actors::authority::now_ms());
+        let (seed, permit) = AuthoritySeed::new(machine);
         // The conditions the sampler and the motion actor observe, which the watchdog consults
         // before a reset: made first, like the samples, so the watchdog can hold them.
         let (counters_condition, counters_seen) = condition_channel();

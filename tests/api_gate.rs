@@ -381,7 +381,10 @@ fn the_estop_needs_no_token_but_still_passes_the_gate() {
     let reason = json!({ "reason": "STOP on the sign-in screen" }).to_string();
     let unlatched = |what: &str| {
         let status = robot.get("/status").1;
-        assert!(status["fault"].is_null(), "{what} latched: {status:#}");
+        assert!(
+            status["fault"].is_null() && status["stops"]["estop"].is_null(),
+            "{what} latched: {status:#}"
+        );
     };
     // (what, headers, body, status): what a page on another site can make a browser send.
     type Refused<'a> = (&'a str, Vec<(&'a str, &'a str)>, &'a str, u16);
@@ -459,9 +462,9 @@ fn the_estop_needs_no_token_but_still_passes_the_gate() {
     );
     assert_eq!(answer.status, 200, "{answer:?}");
     let status = robot.get("/status").1;
-    assert!(status["fault"].is_object(), "{status:#}");
+    assert!(status["stops"]["estop"].is_object(), "{status:#}");
     assert!(
-        status["fault"]
+        status["stops"]["estop"]
             .to_string()
             .contains("STOP on the sign-in screen"),
         "{status:#}"
@@ -475,6 +478,6 @@ fn the_estop_needs_no_token_but_still_passes_the_gate() {
         "",
     );
     assert_eq!(answer.status, 401, "{answer:?}");
-    assert!(robot.get("/status").1["fault"].is_object());
+    assert!(robot.get("/status").1["stops"]["estop"].is_object());
     assert_eq!(robot.stop(), Some(130));
 }

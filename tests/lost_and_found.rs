@@ -365,3 +365,43 @@ async fn after_a_restart_a_home_fix_trusts_the_pose_and_a_resume_lets_the_missio
     let after = bedside::api::status::snapshot(&api).await.unwrap();
     assert!(after.conditions.is_empty(), "{:#?}", after.conditions);
 }
+
+/// An older database kept its stops in a `safety` table: the first start moves them to the
+/// stops file (an e-stop and a pause hold exactly as before), and clears the rows.
+#[tokio::test(start_paused = true)]
+async fn an_older_databases_stops_move_to_the_stops_file_and_still_hold() {
+    use bedside_mission::{Held, Hold, MissionStore};
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("missions.db");
+    {
+        let mut store = MissionStore::open(&db, false).unwrap();
+        let held = |hold, reason: &str| Held {
+            hold,
+            reason: reason.into(),
+            since_ms: 1,
+        };
+        store.hold(&held(Hold::EmergencyStop, "nurse")).unwrap();
+        store.hold(&held(Hold::OperatorPause, "patient asleep")).unwrap();
+    }
+    let mut config = config();
+    config.missions.database = Some(db.clone());
+    let (robot, _sim) = start(&config).await;
+    let view = robot.authority.view();
+    assert_eq!(view.estop.map(|e| e.reason).as_deref(), Some("nurse"));
+    assert_eq!(
+        view.pause.map(|p| p.reason).as_deref(),
+        Some("patient asleep")
+    );
+    robot.shutdown().await;
+    assert!(
+        MissionStore::open(&db, false).unwrap().load().unwrap().held.is_empty(),
+        "the rows are cleared"
+    );
+    // And the stops file holds them from now on.
+    let (robot, _sim) = start(&config).await;
+    assert_eq!(
+        robot.authority.view().estop.map(|e| e.reason).as_deref(),
+        Some("nurse")
+    );
+    robot.shutdown().await;
+}

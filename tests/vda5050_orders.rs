@@ -419,3 +419,52 @@ fn run_fast_refuses_the_client_which_needs_real_time() {
     assert_eq!(out.status.code(), Some(2), "{text}");
     assert!(text.contains("[vda5050]"), "{text}");
 }
+
+/// Issue 25 item 4: an order accepted while an e-stop is latched is queued and reported as
+/// waiting (`paused: true`, its actions `WAITING`, not driving); the nurse's reset starts nothing;
+/// the master's `stopPause` does.
+#[test]
+fn an_order_taken_under_an_e_stop_waits_and_only_stop_pause_starts_it() {
+    if !have_mosquitto() {
+        return;
+    }
+    let mut w = World::start("estop");
+    let (code, answer) = w.robot().post("/estop", Some(json!({ "reason": "nurse" })));
+    assert_eq!(code, 200, "{answer}");
+    let mark = w.master.mark();
+    w.master.order(order_body(
+        "held",
+        0,
+        0,
+        &[
+            ("home", None),
+            ("shelf", Some("pick")),
+            ("bedside", Some("drop")),
+        ],
+        3,
+    ));
+    let accepted = w.state_after(mark, |s| s["orderId"] == "held");
+    assert_eq!(accepted["paused"], true, "{accepted:#}");
+    assert_eq!(accepted["driving"], false, "{accepted:#}");
+    assert_eq!(accepted["safetyState"]["eStop"], "REMOTE", "{accepted:#}");
+    assert_eq!(
+        action_status(&accepted, "held-pick-2").as_deref(),
+        Some("WAITING")
+    );
+    let (code, answer) = w.robot().post("/faults/reset", None);
+    assert_eq!(code, 200, "{answer}");
+    let after_reset = w.state_after(w.master.mark(), |s| s["safetyState"]["eStop"] == "NONE");
+    assert_eq!(after_reset["paused"], true, "the reset starts nothing: {after_reset:#}");
+    std::thread::sleep(Duration::from_secs(1));
+    let still = w.state_after(w.master.mark(), |_| true);
+    assert_eq!(still["driving"], false, "{still:#}");
+    assert_eq!(still["lastNodeId"], "home", "{still:#}");
+    let mark = w.master.mark();
+    w.master
+        .instant(json!([{"actionType": "stopPause", "actionId": "go", "blockingType": "HARD"}]));
+    w.state_after(mark, |s| s["driving"] == true && s["paused"] == false);
+    w.state_after(mark, |s| {
+        action_status(s, "held-pick-2").as_deref() == Some("FINISHED")
+    });
+    w.master.assert_clean();
+}

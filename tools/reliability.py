@@ -171,7 +171,10 @@ class Row:
 
 
 def fault_of(status: dict):
-    return status.get("fault")
+    """What is latched: the watchdog's fault, or an e-stop or protective stop of the motion
+    authority (`stops`)."""
+    stops = status.get("stops") or {}
+    return status.get("fault") or stops.get("estop") or stops.get("protective")
 
 
 # --- the categories -------------------------------------------------------------------------
@@ -389,7 +392,7 @@ def durability(binary, tmp) -> Row:
     r.post("/pose/confirm", {})
     time.sleep(0.5)
     s = r.status()
-    row.check(s.get("fault") is not None and s["motion"]["state"] != "running", f"e-stop after restart: {json.dumps(s)[:300]}")
+    row.check(fault_of(s) is not None and s["motion"]["state"] != "running", f"e-stop after restart: {json.dumps(s)[:300]}")
     r.post("/faults/reset")
     # 4. a mission submitted just before the kill is there exactly once
     before = len(r.get("/missions").body)

@@ -444,7 +444,9 @@ impl MissionStore {
     }
 
     /// Stores `held` (replacing any row of the same kind; a latch replaces the other latch
-    /// kind too: one fault is latched at a time).
+    /// kind too: one fault is latched at a time), as a runtime before the stops file did: the
+    /// stops now live in [`crate::stop_file`], and an older database's rows are read once and
+    /// cleared at start. Kept so that tests can make such a database.
     pub fn hold(&mut self, held: &Held) -> Result<(), StoreError> {
         self.in_transaction(&format!("the {} state", held.hold.key()), |tx, name| {
             let fail = |e| StoreError::new(name, format!("cannot store the {}", held.hold.key()), e);

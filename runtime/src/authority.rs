@@ -350,6 +350,9 @@ pub struct MotionAuthority {
     /// Why the missions wait for a person's resume (`None`: armed).
     waiting: Option<String>,
     pose: PoseTrust,
+    /// When the pose's trust last changed (wall-clock ms; 0 until the runtime says when it
+    /// started, [`MotionAuthority::started_at`]).
+    pose_since_ms: u64,
     /// Manual control: the missions are held until it is given back.
     manual: bool,
     lease: Option<Lease>,
@@ -388,6 +391,7 @@ impl MotionAuthority {
             pose: PoseTrust::Trusted {
                 by: "start: a fresh store starts at the start pose".into(),
             },
+            pose_since_ms: 0,
             manual: false,
             lease: None,
             fixing: false,
@@ -429,20 +433,36 @@ impl MotionAuthority {
         &self.permit
     }
 
-    /// The state with its counters (the epoch, the protective stops' serial) zeroed and the texts
-    /// that only explain (why the epoch changed, why the missions wait, who trusted the pose)
-    /// blanked: two states that differ only in them decide every event alike, so a model checker
+    /// The runtime started at `now_ms`: the pose (trusted or not) is as of then.
+    pub fn started_at(mut self, now_ms: u64) -> Self {
+        self.pose_since_ms = now_ms;
+        self
+    }
+
+    /// When the pose's trust last changed (wall-clock ms).
+    pub fn pose_since_ms(&self) -> u64 {
+        self.pose_since_ms
+    }
+
+    /// The state with its counters (the epoch, the protective stops' serial) zeroed and what only
+    /// explains (why the epoch changed, why the missions wait, who trusted the pose, whose lease
+    /// was taken over) blanked: two states that differ only in them decide every event alike, so a model checker
     /// explores one of them (`runtime/tests/stop_contract.rs`).
     #[doc(hidden)]
     pub fn without_counters(&self) -> Self {
         let mut state = self.clone();
         state.permit.epoch = 0;
+        state.pose_since_ms = 0;
         state.permit.because.clear();
         if let Some(w) = &mut state.waiting {
             w.clear();
         }
         if let PoseTrust::Trusted { by } = &mut state.pose {
             by.clear();
+        }
+        // Whose lease was taken over only picks the words of a refusal, never what happens.
+        if let Some(lease) = &mut state.lease {
+            lease.took_over_from = None;
         }
         state.protective_serial = 0;
         if let Some(p) = &mut state.protective {
@@ -525,6 +545,15 @@ impl MotionAuthority {
     /// Applies `event` at wall-clock `now_ms`. The permit changes (a new epoch) when the mover
     /// does.
     pub fn on(&mut self, event: Event, now_ms: u64) -> Result<Vec<Action>, Refused> {
+        let pose_before = self.pose.clone();
+        let result = self.apply(event, now_ms);
+        if self.pose != pose_before {
+            self.pose_since_ms = now_ms;
+        }
+        result
+    }
+
+    fn apply(&mut self, event: Event, now_ms: u64) -> Result<Vec<Action>, Refused> {
         let latch = |reason: String, by: String| Latch {
             reason,
             by,

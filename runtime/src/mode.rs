@@ -28,15 +28,3 @@ pub enum Mode {
         lost: Option<String>,
     },
 }
-
-impl Mode {
-    /// Whether missions may start in this mode.
-    pub fn allows_missions(&self) -> bool {
-        matches!(self, Mode::Autonomous | Mode::Relocalising)
-    }
-
-    /// Whether the mission queue must hold its missions (and give back an active one).
-    pub fn holds_missions(&self) -> bool {
-        matches!(self, Mode::Lost { .. } | Mode::Manual { .. })
-    }
-}

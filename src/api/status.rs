@@ -154,20 +154,24 @@ pub fn conditions(view: &AuthorityView) -> Vec<Condition> {
     out
 }
 
-/// Whether the pose is known, and by what.
+/// Whether the pose is known, since when and by what.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
 pub struct Position {
     /// `unknown`, `confirmed` (someone said where it is, or the start pose) or `fixed` (a home
     /// re-localisation measured it).
     pub state: &'static str,
+    /// Wall-clock ms since the Unix epoch.
+    pub since_ms: u64,
     pub by: String,
 }
 
-impl From<&PoseTrust> for Position {
-    fn from(trust: &PoseTrust) -> Self {
-        match trust {
+impl From<&AuthorityView> for Position {
+    fn from(view: &AuthorityView) -> Self {
+        let since_ms = view.pose_since_ms;
+        match &view.pose {
             PoseTrust::Unknown { reason, .. } => Position {
                 state: "unknown",
+                since_ms,
                 by: reason.clone(),
             },
             PoseTrust::Trusted { by } => Position {
@@ -176,6 +180,7 @@ impl From<&PoseTrust> for Position {
                 } else {
                     "confirmed"
                 },
+                since_ms,
                 by: by.clone(),
             },
         }
@@ -304,7 +309,7 @@ pub async fn snapshot(api: &ApiState) -> Result<Status, ApiError> {
         conditions,
         control: view.control.clone(),
         stops: Stops::from(&view),
-        position: Position::from(&view.pose),
+        position: Position::from(&view),
         pose: estimate.pose.into(),
         distance_since_fix_mm: estimate.distance_since_fix_mm,
         queue,

@@ -77,6 +77,8 @@ pub struct AuthorityView {
     /// Why the missions wait for a person's resume (`None`: armed).
     pub waiting: Option<String>,
     pub pose: PoseTrust,
+    /// When the pose's trust last changed (wall-clock ms).
+    pub pose_since_ms: u64,
     pub manual: bool,
     pub lease: Option<Lease>,
     pub relocalising: bool,
@@ -117,6 +119,7 @@ impl AuthorityView {
             pause: machine.pause().cloned(),
             waiting: machine.waiting().map(str::to_string),
             pose: machine.pose().clone(),
+            pose_since_ms: machine.pose_since_ms(),
             manual: machine.manual(),
             lease: machine.lease().cloned(),
             relocalising: machine.fixing(),
@@ -411,7 +414,8 @@ pub struct AuthorityParts {
     pub bumper_bearings_rad: Vec<f64>,
 }
 
-fn now_ms() -> u64 {
+/// Wall-clock milliseconds since the Unix epoch, for the times people read on a stop.
+pub fn now_ms() -> u64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map_or(0, |d| d.as_millis() as u64)
