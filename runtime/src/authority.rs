@@ -668,6 +668,9 @@ impl MotionAuthority {
                 }
                 self.fixing = true;
                 self.person_fix = true;
+                // The fix takes the motion from whoever had it: once it is over, the missions
+                // wait for a person (a good fix starts nothing).
+                self.disarm(&format!("re-localising at home, asked by {by}"));
                 if let Some(lease) = &mut self.lease {
                     lease.driving = false;
                 }

@@ -184,6 +184,7 @@ fn blocks_missions(event: &Event) -> bool {
             | Event::FixFailed { .. }
             | Event::MissionFailed { .. }
             | Event::Press { .. }
+            | Event::AtHome { .. }
     )
 }
 

@@ -334,6 +334,19 @@ fn a_lost_robot_is_steered_home_and_waits_for_a_person_after_the_fix() {
     assert_eq!(a.permit().mover, Mover::Missions);
 }
 
+/// "At home now" asked while the missions may move: the fix takes the motion, and a good fix
+/// starts nothing (the missions wait for a person).
+#[test]
+fn a_fix_asked_while_the_missions_move_leaves_them_waiting() {
+    let mut a = MotionAuthority::new();
+    on(&mut a, Event::AtHome { by: by() }).unwrap();
+    assert_eq!(a.permit().mover, Mover::Fix);
+    on(&mut a, Event::FixSucceeded).unwrap();
+    assert_eq!(a.permit().mover, Mover::Nobody);
+    resume(&mut a).unwrap();
+    assert_eq!(a.permit().mover, Mover::Missions);
+}
+
 #[test]
 fn a_failed_mission_pauses_until_a_resume() {
     let mut a = MotionAuthority::new();
