@@ -6,7 +6,7 @@
 //! 1. the motors: the motion actor writes the stop command and confirms it (bounded wait; the
 //!    drives also stop when their device is dropped);
 //! 2. the actors, in the reverse order of the data flow, each ended (aborted at its next await)
-//!    and *joined*: the mission queue (no new plan can start), modes, the relocaliser, the
+//!    and *joined*: the mission queue (no new plan can start), the motion authority, the relocaliser, the
 //!    odometer, the control loop (which owns the motion stage and the motors), the watchdog;
 //! 3. the dedicated control thread, if any, at its next wake-up.
 //!

@@ -286,7 +286,7 @@ fn after_a_crash_a_page_cannot_confirm_the_pose_and_start_the_robot() {
     assert_eq!(status["motion"]["state"], "idle", "{status:#}");
     assert!(status["active"].is_null(), "{status:#}");
     assert_eq!(robot.get("/missions").1, missions_before);
-    // The operator's own confirmation (what `bedside pose confirm` sends) lifts the pause.
+    // The operator's own confirmation (what `bedside pose confirm` sends) is taken.
     let (code, answer) = robot.post("/pose/confirm", None);
     assert_eq!(code, 200, "{answer}");
     assert_eq!(robot.stop(), Some(130));

@@ -381,7 +381,9 @@ async fn an_older_databases_stops_move_to_the_stops_file_and_still_hold() {
             since_ms: 1,
         };
         store.hold(&held(Hold::EmergencyStop, "nurse")).unwrap();
-        store.hold(&held(Hold::OperatorPause, "patient asleep")).unwrap();
+        store
+            .hold(&held(Hold::OperatorPause, "patient asleep"))
+            .unwrap();
     }
     let mut config = config();
     config.missions.database = Some(db.clone());
@@ -394,7 +396,12 @@ async fn an_older_databases_stops_move_to_the_stops_file_and_still_hold() {
     );
     robot.shutdown().await;
     assert!(
-        MissionStore::open(&db, false).unwrap().load().unwrap().held.is_empty(),
+        MissionStore::open(&db, false)
+            .unwrap()
+            .load()
+            .unwrap()
+            .held
+            .is_empty(),
         "the rows are cleared"
     );
     // And the stops file holds them from now on.

@@ -454,7 +454,10 @@ fn an_order_taken_under_an_e_stop_waits_and_only_stop_pause_starts_it() {
     let (code, answer) = w.robot().post("/faults/reset", None);
     assert_eq!(code, 200, "{answer}");
     let after_reset = w.state_after(w.master.mark(), |s| s["safetyState"]["eStop"] == "NONE");
-    assert_eq!(after_reset["paused"], true, "the reset starts nothing: {after_reset:#}");
+    assert_eq!(
+        after_reset["paused"], true,
+        "the reset starts nothing: {after_reset:#}"
+    );
     std::thread::sleep(Duration::from_secs(1));
     let still = w.state_after(w.master.mark(), |_| true);
     assert_eq!(still["driving"], false, "{still:#}");

@@ -153,7 +153,6 @@ pub async fn start_client(
         pending_pause: None,
         store: Arc::new(Mutex::new(store)),
         last_driving: false,
-        active_mission: None,
     };
     if let Some(order) = restored {
         core.restore(order).await;
@@ -230,10 +229,6 @@ struct Core {
     pending_pause: Option<String>,
     store: Arc<Mutex<OrderStore>>,
     last_driving: bool,
-    /// The queue's active mission (any: the fleet's or a local one), from its events: a
-    /// `startPause` has taken effect only once none is active, since the queue's pause lets
-    /// the active mission finish (and a route's legs stop briefly between them).
-    active_mission: Option<MissionId>,
 }
 
 impl Core {
@@ -562,13 +557,6 @@ impl Core {
     }
 
     async fn on_mission_event(&mut self, event: MissionEvent) {
-        match &event {
-            MissionEvent::StepStarted { id, .. } => self.active_mission = Some(*id),
-            MissionEvent::Finished(record) if self.active_mission == Some(record.id) => {
-                self.active_mission = None;
-            }
-            _ => {}
-        }
         let Some(current) = &mut self.book.current else {
             if matches!(
                 event,

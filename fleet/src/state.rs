@@ -326,7 +326,7 @@ pub fn build_factsheet(header: Header, input: &FactsheetInput) -> Value {
                 {"actionType": "drop", "actionScopes": ["NODE"],
                  "actionDescription": "wait at the node until the load is taken (a fetch's hand-over)"},
                 instant("cancelOrder", "stop and delete the order", json!([])),
-                instant("startPause", "take no further leg of the order; the leg under way is finished", json!([])),
+                instant("startPause", "brake to a stop now (not at the next node) and hold the order until stopPause", json!([])),
                 instant("stopPause", "resume the order", json!([])),
                 instant("initPosition", "set the pose (metres, radians) and trust it",
                     json!([{"key": "x", "valueDataType": "FLOAT"}, {"key": "y", "valueDataType": "FLOAT"},

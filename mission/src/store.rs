@@ -12,9 +12,10 @@
 //! when the runtime was last known alive (every write, and a heartbeat while a mission runs):
 //! the end time of a mission a crash interrupted.
 //!
-//! The `safety` table (schema version 2) keeps what must hold the robot across a restart: a
-//! latched fault or emergency stop with its text, and a pause — an operator's or a failure's —
-//! with its reason. A row is written when the condition starts and deleted when it is lifted.
+//! The `safety` table (schema version 2) is where a runtime before the stops file kept what held
+//! the robot across a restart (a latched fault or emergency stop, a pause). The stops now live in
+//! the stops file beside the database ([`crate::stop_file`]); the rows are read once, moved
+//! there, and cleared ([`crate::safety`]).
 //!
 //! **Which files are taken.** A missing file is created (a new robot's first start). A 0-byte
 //! file is what a crashed copy or a `touch` leaves, not a database anyone chose to start afresh:

@@ -85,8 +85,8 @@ pub const STOP_REASON: &str = "voice: stop";
 /// What a spoken command asks of the robot, as API requests.
 #[derive(Debug, Clone, PartialEq)]
 pub enum VoiceAction {
-    /// `POST /estop` with this body. An emergency stop, not a halt: a patient who says "stop"
-    /// may be in the robot's way, and a paused queue would let the segment under way finish.
+    /// `POST /estop` with this body. An emergency stop (zero now), not a pause (braking at the
+    /// configured deceleration): a patient who says "stop" may be in the robot's way.
     EStop(Value),
     /// `POST /missions` with this body, as the web app's buttons send it.
     Queue(Value),

@@ -84,7 +84,8 @@ pub enum QueueCommand {
 
 #[derive(Subcommand, Debug)]
 pub enum PoseCommand {
-    /// Confirm the pose: the given one, or where odometry says; lifts a restart's pause.
+    /// Confirm the pose: the given one, or where odometry says. The pose is trusted again;
+    /// nothing moves until a resume.
     Confirm {
         #[arg(long, requires_all = ["y", "heading"])]
         x: Option<f64>,

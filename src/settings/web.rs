@@ -36,7 +36,8 @@ pub struct WebSettings {
     /// The place the patient is at: where items are brought unless an item says otherwise.
     pub patient_place: String,
     /// Overrides of the patient view's words (keys: [`DEFAULT_TEXT`]); `{item}`, `{place}`,
-    /// `{seconds}`, `{reason}`, `{text}` and `{error}` are filled in where the default has them.
+    /// `{seconds}`, `{reason}`, `{text}`, `{what}` and `{error}` are filled in where the default has
+    /// them.
     pub text: BTreeMap<String, String>,
 }
 
