@@ -9,7 +9,7 @@ use bedside_mission::MissionState;
 use bedside_mission::QueueState;
 use bedside_runtime::actors::Fault;
 use bedside_sim::BoxSettings;
-use common::logged::{Entry, Log, LoggedBumpers, LoggedMotors};
+use common::logged::{Entry, Log, chair_ahead, start_logged};
 use common::*;
 use std::time::Duration;
 
@@ -143,6 +143,7 @@ async fn a_contact_is_backed_off_at_creep_and_then_reset() {
     }
     let backed = before.x_mm - sim.true_pose().x_mm;
     let limits = config.watchdog.recovery();
+    println!("figure: crept back {backed:.1} mm at up to {fastest:.1} mm/s (true wheel speed)");
     assert!(
         fastest <= limits.speed_mm_s * 1.1,
         "crept at {fastest:.1} mm/s (limit {} mm/s)",
@@ -172,21 +173,9 @@ async fn a_contact_is_backed_off_at_creep_and_then_reset() {
 
 #[tokio::test(start_paused = true)]
 async fn the_motors_get_a_stop_command_the_instant_the_bumper_closes() {
-    let mut config = empty_room(6000.0, 3000.0, place(800.0, 1500.0, 0.0));
-    config.sim.as_mut().unwrap().boxes = vec![BoxSettings {
-        name: "chair".into(),
-        x_min_mm: 2500.0,
-        y_min_mm: 1200.0,
-        x_max_mm: 2900.0,
-        y_max_mm: 1800.0,
-    }];
+    let config = chair_ahead();
     let log = Log::default();
-    let mut opened = bedside::open(&config).unwrap();
-    opened.devices.motors = Box::new(LoggedMotors(opened.devices.motors, log.clone()));
-    opened.devices.bumpers = Box::new(LoggedBumpers(opened.devices.bumpers, log.clone()));
-    let robot = bedside::Robot::start(&config, opened.devices)
-        .await
-        .unwrap();
+    let robot = start_logged(&config, &log).await;
     let id = robot
         .missions
         .submit(go_to(place(5000.0, 1500.0, 0.0)))

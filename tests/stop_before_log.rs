@@ -3,8 +3,7 @@
 
 mod common;
 
-use bedside_sim::BoxSettings;
-use common::logged::{Entry, LatchLines, Log, LoggedBumpers, LoggedMotors};
+use common::logged::{Entry, LatchLines, Log, chair_ahead, start_logged};
 use common::*;
 
 /// Issue 25 item 15: the stop goes out before the log line is written (a slow terminal or
@@ -12,24 +11,15 @@ use common::*;
 #[tokio::test(start_paused = true)]
 async fn the_stop_command_goes_out_before_the_faults_log_line() {
     use tracing_subscriber::layer::SubscriberExt;
-    let mut config = empty_room(6000.0, 3000.0, place(800.0, 1500.0, 0.0));
-    config.sim.as_mut().unwrap().boxes = vec![BoxSettings {
-        name: "chair".into(),
-        x_min_mm: 2500.0,
-        y_min_mm: 1200.0,
-        x_max_mm: 2900.0,
-        y_max_mm: 1800.0,
-    }];
+    let config = chair_ahead();
     let log = Log::default();
-    let _logging = tracing::subscriber::set_default(
+    // The only test in this binary, so the subscriber can be the process's own: a thread's
+    // default misses a log line whose callsite another thread saw first.
+    tracing::subscriber::set_global_default(
         tracing_subscriber::registry().with(LatchLines(log.clone())),
-    );
-    let mut opened = bedside::open(&config).unwrap();
-    opened.devices.motors = Box::new(LoggedMotors(opened.devices.motors, log.clone()));
-    opened.devices.bumpers = Box::new(LoggedBumpers(opened.devices.bumpers, log.clone()));
-    let robot = bedside::Robot::start(&config, opened.devices)
-        .await
-        .unwrap();
+    )
+    .expect("the only subscriber");
+    let robot = start_logged(&config, &log).await;
     let id = robot
         .missions
         .submit(go_to(place(5000.0, 1500.0, 0.0)))

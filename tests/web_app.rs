@@ -500,7 +500,7 @@ fn the_on_screen_joystick_drives_while_lost_and_stops_when_let_go_or_closed() {
         stopped.as_millis()
     );
     // And it stays stopped past a lease (no late renewal presses the dead-man again).
-    std::thread::sleep(Duration::from_millis(400));
+    std::thread::sleep(Duration::from_millis(800));
     let s = robot.get("/status").1;
     assert_eq!(s["command"]["left"], 0.0, "{s:#}");
     assert_ne!(s["motion"]["state"], "manual", "{s:#}");
@@ -676,7 +676,7 @@ fn a_second_device_is_told_and_takes_over_only_explicitly() {
         "figure: the page let go to commands zero: {} ms",
         stopped.as_millis()
     );
-    std::thread::sleep(Duration::from_millis(400));
+    std::thread::sleep(Duration::from_millis(800));
     let s = robot.get("/status").1;
     assert_eq!(s["command"]["left"], 0.0, "{s:#}");
     stop_other.store(true, std::sync::atomic::Ordering::Relaxed);
@@ -716,27 +716,31 @@ fn a_pressed_bumper_is_backed_off_with_the_pad_and_then_reset() {
         ],
     );
     browser.wait_text("#pad-state", "Backing off", WAIT);
-    let mut fastest = 0.0_f64;
+    // The speed from the pose over windows of at least 800 ms: the status's wheel speed comes
+    // from two samples taken on the wall clock, whose spacing jitters on a loaded machine (one
+    // pulse per period is 40 mm/s here), so it cannot bound a creep of 50 mm/s honestly.
+    let mut track: Vec<(Instant, f64, f64)> = Vec::new();
     let start = Instant::now();
-    while start.elapsed() < Duration::from_millis(2000) {
-        let s = robot.get("/status").1;
-        let v = &s["wheel_speed_mm_s"];
-        fastest = fastest
-            .max(v["left"].as_f64().unwrap().abs())
-            .max(v["right"].as_f64().unwrap().abs());
+    while start.elapsed() < Duration::from_millis(2500) {
+        let pose = robot.get("/status").1["pose"].clone();
+        track.push((
+            Instant::now(),
+            pose["x_mm"].as_f64().unwrap(),
+            pose["y_mm"].as_f64().unwrap(),
+        ));
         std::thread::sleep(Duration::from_millis(50));
     }
+    let fastest = fastest_over_windows(&track, Duration::from_millis(800));
     browser.release_pointer();
     time_to_stop(&robot);
     let s = robot.get("/status").1;
     let backed = pressed_at - s["pose"]["y_mm"].as_f64().unwrap();
     println!(
-        "figure: backed off the contact {backed:.0} mm at up to {fastest:.0} mm/s (wheel speed from two samples)"
+        "figure: backed off the contact {backed:.0} mm at up to {fastest:.0} mm/s (pose over 800 ms windows)"
     );
     assert!(backed > 20.0, "backed off {backed:.0} mm: {s:#}");
-    // Two samples' count difference quantises the speed to one pulse per period (40 mm/s here):
-    // the creep's 50 mm/s reads as at most 80.
-    assert!(fastest <= 80.0 + 1e-9, "{fastest} mm/s");
+    // The creep limit is 50 mm/s; 10 % for the poll's own timing over an 800 ms window.
+    assert!(fastest <= 55.0, "{fastest:.1} mm/s");
     assert_eq!(
         s["fault"]["fault"], "bumper",
         "still latched until reset: {s:#}"
@@ -748,6 +752,18 @@ fn a_pressed_bumper_is_backed_off_with_the_pad_and_then_reset() {
         !s["stops"]["waiting"].is_null(),
         "nothing moves until a resume: {s:#}"
     );
+}
+
+/// The fastest mean speed over any stretch of the track at least `window` long.
+fn fastest_over_windows(track: &[(Instant, f64, f64)], window: Duration) -> f64 {
+    let mut fastest = 0.0_f64;
+    for (i, &(t0, x0, y0)) in track.iter().enumerate() {
+        if let Some(&(t1, x1, y1)) = track[i..].iter().find(|(t, _, _)| *t - t0 >= window) {
+            let speed = (x1 - x0).hypot(y1 - y0) / (t1 - t0).as_secs_f64();
+            fastest = fastest.max(speed);
+        }
+    }
+    fastest
 }
 
 /// Issue 25 item 1: on the sign-in screen (a token is set, the device not signed in), STOP

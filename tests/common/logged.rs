@@ -82,3 +82,27 @@ impl Log {
         self.0.lock().unwrap_or_else(|e| e.into_inner()).clone()
     }
 }
+
+/// An empty 6 × 3 m room with a chair 1.7 m ahead of the robot: a drive to the far wall closes
+/// the bumper on it.
+pub fn chair_ahead() -> bedside::BedsideSettings {
+    let mut config = super::empty_room(6000.0, 3000.0, super::place(800.0, 1500.0, 0.0));
+    config.sim.as_mut().expect("the simulator").boxes = vec![bedside_sim::BoxSettings {
+        name: "chair".into(),
+        x_min_mm: 2500.0,
+        y_min_mm: 1200.0,
+        x_max_mm: 2900.0,
+        y_max_mm: 1800.0,
+    }];
+    config
+}
+
+/// Starts the robot on `config` with its motors and bumpers logging into `log`.
+pub async fn start_logged(config: &bedside::BedsideSettings, log: &Log) -> bedside::Robot {
+    let mut opened = bedside::open(config).expect("the simulator opens");
+    opened.devices.motors = Box::new(LoggedMotors(opened.devices.motors, log.clone()));
+    opened.devices.bumpers = Box::new(LoggedBumpers(opened.devices.bumpers, log.clone()));
+    bedside::Robot::start(config, opened.devices)
+        .await
+        .expect("robot starts")
+}
