@@ -180,6 +180,10 @@ fn a_page_on_another_site_cannot_queue_stop_or_reset() {
     assert_eq!(missions, json!([]));
     let (_, status) = robot.get("/status");
     assert!(status["fault"].is_null(), "{status:#}");
+    assert!(
+        status["stops"]["estop"].is_null(),
+        "no e-stop latched: {status:#}"
+    );
 
     // What the API's own web app sends (same origin), JSON on every POST, works.
     let own_origin = robot.base.clone();
@@ -282,7 +286,7 @@ fn after_a_crash_a_page_cannot_confirm_the_pose_and_start_the_robot() {
     assert_eq!(status["motion"]["state"], "idle", "{status:#}");
     assert!(status["active"].is_null(), "{status:#}");
     assert_eq!(robot.get("/missions").1, missions_before);
-    // The operator's own confirmation (what `bedside pose confirm` sends) lifts the pause.
+    // The operator's own confirmation (what `bedside pose confirm` sends) is taken.
     let (code, answer) = robot.post("/pose/confirm", None);
     assert_eq!(code, 200, "{answer}");
     assert_eq!(robot.stop(), Some(130));
@@ -347,7 +351,7 @@ fn every_client_command_still_works_through_the_gate() {
     run(&["status"]);
     run(&["estop", "--reason", "testing the CLI"]);
     let status = robot.get("/status").1;
-    assert!(status["fault"].is_object(), "{status:#}");
+    assert!(status["stops"]["estop"].is_object(), "{status:#}");
     run(&["reset"]);
     run(&["pose", "confirm"]);
     // These two may be refused for the robot's state (409), never by the gate.
@@ -359,6 +363,121 @@ fn every_client_command_still_works_through_the_gate() {
         );
     }
     let status = robot.get("/status").1;
-    assert!(status["fault"].is_null(), "{status:#}");
+    assert!(status["stops"]["estop"].is_null(), "{status:#}");
+    assert_eq!(robot.stop(), Some(130));
+}
+
+/// Issue 25 (1): the sign-in screen's STOP sent nothing, since without the token the API would
+/// refuse it. `POST /estop` needs no token — anyone in the room may press an emergency stop —
+/// but the gate still holds it to the same rules as every POST, so a page on another site cannot
+/// send it; and every other endpoint, the reset among them, still needs the token.
+#[test]
+fn the_estop_needs_no_token_but_still_passes_the_gate() {
+    let dir = tempfile::tempdir().unwrap();
+    let robot = Runtime::start("", &dir.path().join("m.db"));
+    let host = own_host(&robot);
+    let host = host.as_str();
+    let own_origin = robot.base.clone();
+    let reason = json!({ "reason": "STOP on the sign-in screen" }).to_string();
+    let unlatched = |what: &str| {
+        let status = robot.get("/status").1;
+        assert!(
+            status["fault"].is_null() && status["stops"]["estop"].is_null(),
+            "{what} latched: {status:#}"
+        );
+    };
+    // (what, headers, body, status): what a page on another site can make a browser send.
+    type Refused<'a> = (&'a str, Vec<(&'a str, &'a str)>, &'a str, u16);
+    let refused: [Refused; 4] = [
+        (
+            "text/plain from a foreign origin",
+            vec![
+                ("Host", host),
+                ("Origin", ATTACKER),
+                ("Content-Type", "text/plain"),
+            ],
+            &reason,
+            403,
+        ),
+        (
+            "text/plain without an origin",
+            vec![("Host", host), ("Content-Type", "text/plain")],
+            &reason,
+            415,
+        ),
+        (
+            "a bodiless POST without the JSON type or the client header",
+            vec![("Host", host)],
+            "",
+            403,
+        ),
+        (
+            "JSON from a rebound host name",
+            vec![
+                ("Host", "attacker.example:7477"),
+                ("Content-Type", "application/json"),
+            ],
+            &reason,
+            403,
+        ),
+    ];
+    for (what, headers, body, code) in refused {
+        let answer = send(&robot, "POST", "/estop", &headers, body);
+        assert_eq!(answer.status, code, "{what}: {answer:?}");
+        assert!(
+            matches!(answer.body, Value::Object(_)),
+            "{what}: {answer:?}"
+        );
+        unlatched(what);
+    }
+    // Every other endpoint still needs the token.
+    for (method, path) in [
+        ("GET", "/status"),
+        ("GET", "/missions"),
+        ("POST", "/missions"),
+        ("POST", "/faults/reset"),
+        ("POST", "/queue/resume"),
+        ("POST", "/pose/confirm"),
+    ] {
+        let mut headers = vec![("Host", host)];
+        if method == "POST" {
+            headers.push(("Content-Type", "application/json"));
+        }
+        let answer = send(&robot, method, path, &headers, "");
+        assert_eq!(answer.status, 401, "{method} {path}: {answer:?}");
+    }
+    unlatched("a refused request");
+
+    // The web app's own page, not signed in: its STOP latches the emergency stop.
+    let answer = send(
+        &robot,
+        "POST",
+        "/estop",
+        &[
+            ("Host", host),
+            ("Origin", &own_origin),
+            ("Content-Type", "application/json"),
+        ],
+        &reason,
+    );
+    assert_eq!(answer.status, 200, "{answer:?}");
+    let status = robot.get("/status").1;
+    assert!(status["stops"]["estop"].is_object(), "{status:#}");
+    assert!(
+        status["stops"]["estop"]
+            .to_string()
+            .contains("STOP on the sign-in screen"),
+        "{status:#}"
+    );
+    // Stopping needs no token; starting again does.
+    let answer = send(
+        &robot,
+        "POST",
+        "/faults/reset",
+        &[("Host", host), ("Content-Type", "application/json")],
+        "",
+    );
+    assert_eq!(answer.status, 401, "{answer:?}");
+    assert!(robot.get("/status").1["stops"]["estop"].is_object());
     assert_eq!(robot.stop(), Some(130));
 }

@@ -61,11 +61,14 @@ async fn an_injected_fault_is_recorded_in_order_with_the_samples_around_it() {
         tokio::time::sleep(Duration::from_secs(3)).await;
         bumped.inject(SimFault::BumperPress { mask: 1 });
     });
-    let (record, _) = run_mission(&robot, go_to(place(5000.0, 1500.0, 0.0))).await;
-    assert!(
-        matches!(record.state, MissionState::Failed { .. }),
-        "{record:?}"
-    );
+    let mut events = robot.missions.subscribe();
+    let id = robot
+        .missions
+        .submit(go_to(place(5000.0, 1500.0, 0.0)))
+        .await
+        .expect("mission accepted");
+    let record = run_until_held(&mut events, id).await;
+    assert!(held_reason(&record).contains("bumper"), "{record:?}");
     bump.await.expect("bump task");
     let report = {
         // A moment at rest, faulted, so that samples after the stop are recorded too.
@@ -127,7 +130,7 @@ async fn an_injected_fault_is_recorded_in_order_with_the_samples_around_it() {
         seqs.windows(2).all(|w| w[1] == w[0] + 1),
         "samples in order, none missing"
     );
-    // The log shows it between the drive's start and the mission's failure.
+    // The log shows it between the drive's start and the stop holding the mission.
     let log: Vec<(u64, Value)> = recording.decode("/log").expect("log");
     let line_at = |needle: &str| {
         log.iter()
@@ -137,10 +140,10 @@ async fn an_injected_fault_is_recorded_in_order_with_the_samples_around_it() {
     };
     let started = line_at("segment-started");
     let faulted = line_at("fault: bumper");
-    let failed = line_at("\"failed\"");
+    let held = line_at("\"held\"");
     assert!(
-        started < faulted && faulted <= failed,
-        "{started} {faulted} {failed}"
+        started < faulted && faulted <= held,
+        "{started} {faulted} {held}"
     );
     assert_eq!(faulted, *fault_at);
     // The bumper change is recorded before the fault it latched: switch 0 closed, at (or

@@ -256,7 +256,10 @@ fn cancel_order_mid_drive_stops_the_robot_and_clears_the_order() {
 }
 
 #[test]
-fn start_pause_holds_the_order_at_a_node_and_stop_pause_resumes_it() {
+/// Issue 25 item 3: `startPause` is "no more AGV driving movements — reaching the next node is not
+/// necessary": the robot brakes where it is (between home and the fridge), the action finishes
+/// once it stands, and `stopPause` goes on with the same order from there.
+fn start_pause_stops_between_nodes_and_stop_pause_resumes_the_order() {
     if !have_mosquitto() {
         return;
     }
@@ -277,10 +280,10 @@ fn start_pause_holds_the_order_at_a_node_and_stop_pause_resumes_it() {
     });
     assert_eq!(paused["paused"], true);
     assert_eq!(paused["driving"], false);
-    // The leg under way ends at fridge; shelf waits.
-    assert_eq!(paused["lastNodeId"], "fridge", "{paused:#}");
+    // Stopped on the edge to the fridge, not at the fridge.
+    assert_eq!(paused["lastNodeId"], "home", "{paused:#}");
     let held = w.state_after(w.master.mark(), |s| s["paused"] == true);
-    assert_eq!(held["lastNodeId"], "fridge");
+    assert_eq!(held["lastNodeId"], "home");
     assert_eq!(held["driving"], false);
     w.master
         .instant(json!([{"actionType": "stopPause", "actionId": "p-2", "blockingType": "HARD"}]));
@@ -415,4 +418,56 @@ fn run_fast_refuses_the_client_which_needs_real_time() {
     let text = common::cli::text(&out);
     assert_eq!(out.status.code(), Some(2), "{text}");
     assert!(text.contains("[vda5050]"), "{text}");
+}
+
+/// Issue 25 item 4: an order accepted while an e-stop is latched is queued and reported as
+/// waiting (`paused: true`, its actions `WAITING`, not driving); the nurse's reset starts nothing;
+/// the master's `stopPause` does.
+#[test]
+fn an_order_taken_under_an_e_stop_waits_and_only_stop_pause_starts_it() {
+    if !have_mosquitto() {
+        return;
+    }
+    let mut w = World::start("estop");
+    let (code, answer) = w.robot().post("/estop", Some(json!({ "reason": "nurse" })));
+    assert_eq!(code, 200, "{answer}");
+    let mark = w.master.mark();
+    w.master.order(order_body(
+        "held",
+        0,
+        0,
+        &[
+            ("home", None),
+            ("shelf", Some("pick")),
+            ("bedside", Some("drop")),
+        ],
+        3,
+    ));
+    let accepted = w.state_after(mark, |s| s["orderId"] == "held");
+    assert_eq!(accepted["paused"], true, "{accepted:#}");
+    assert_eq!(accepted["driving"], false, "{accepted:#}");
+    assert_eq!(accepted["safetyState"]["eStop"], "REMOTE", "{accepted:#}");
+    assert_eq!(
+        action_status(&accepted, "held-pick-2").as_deref(),
+        Some("WAITING")
+    );
+    let (code, answer) = w.robot().post("/faults/reset", None);
+    assert_eq!(code, 200, "{answer}");
+    let after_reset = w.state_after(w.master.mark(), |s| s["safetyState"]["eStop"] == "NONE");
+    assert_eq!(
+        after_reset["paused"], true,
+        "the reset starts nothing: {after_reset:#}"
+    );
+    std::thread::sleep(Duration::from_secs(1));
+    let still = w.state_after(w.master.mark(), |_| true);
+    assert_eq!(still["driving"], false, "{still:#}");
+    assert_eq!(still["lastNodeId"], "home", "{still:#}");
+    let mark = w.master.mark();
+    w.master
+        .instant(json!([{"actionType": "stopPause", "actionId": "go", "blockingType": "HARD"}]));
+    w.state_after(mark, |s| s["driving"] == true && s["paused"] == false);
+    w.state_after(mark, |s| {
+        action_status(s, "held-pick-2").as_deref() == Some("FINISHED")
+    });
+    w.master.assert_clean();
 }

@@ -1,7 +1,7 @@
 //! The CLI commands that talk to a running runtime through its API.
 
 use bedside::BedsideSettings;
-use bedside::client::{Client, ClientError};
+use bedside::client::{Client, ClientError, Persistence};
 use bedside_runtime::text::Escaped;
 use clap::{Args, Subcommand, ValueEnum};
 use serde_json::{Value, json};
@@ -84,7 +84,8 @@ pub enum QueueCommand {
 
 #[derive(Subcommand, Debug)]
 pub enum PoseCommand {
-    /// Confirm the pose: the given one, or where odometry says; lifts a restart's pause.
+    /// Confirm the pose: the given one, or where odometry says. The pose is trusted again;
+    /// nothing moves until a resume.
     Confirm {
         #[arg(long, requires_all = ["y", "heading"])]
         x: Option<f64>,
@@ -203,7 +204,22 @@ fn ask(client: &Client, call: Call) -> Result<String, ClientError> {
             Ok(pretty(&client.post("/pose/confirm", body.as_ref())?))
         }
         Call::Status => Ok(status_in_words(&client.get("/status")?)),
-        Call::Estop { reason: r } => Ok(pretty(&client.post("/estop", reason(r).as_ref())?)),
+        Call::Estop { reason: r } => {
+            let through = client.post_until_through(
+                "the emergency stop",
+                "/estop",
+                reason(r).as_ref(),
+                Persistence::EMERGENCY_STOP,
+            )?;
+            if through.tries > 1 {
+                eprintln!(
+                    "bedside: the emergency stop got through on try {}, {:.2} s after the first",
+                    through.tries,
+                    through.took.as_secs_f64()
+                );
+            }
+            Ok(pretty(&through.answer))
+        }
         Call::Reset => Ok(pretty(&client.post("/faults/reset", None)?)),
         // The API answers after the fix's outcome (bounded: `AT_HOME_WAIT`), so a failed or
         // unfinished fix is an error here and the exit code says so.
@@ -287,16 +303,22 @@ fn status_in_words(s: &Value) -> String {
     }
     for c in &conditions {
         let line = match c["condition"].as_str() {
-            Some("e-stopped") => format!("emergency stop latched: {}", text(&c["reason"])),
-            Some("faulted") => format!("fault latched: {}", text(&c["fault"])),
+            Some("e-stopped") => format!(
+                "emergency stop latched: {} (by {}): reset, then resume",
+                text(&c["reason"]),
+                text(&c["by"])
+            ),
+            Some("faulted") => format!(
+                "protective stop latched: {}: reset once its cause is gone, then resume",
+                text(&c["fault"])
+            ),
             Some("lost") => format!("lost: {}", text(&c["reason"])),
             Some("manual") => "the joystick has control".to_string(),
             Some("relocalising") => "re-localising at home".to_string(),
-            Some("paused") => format!(
-                "paused ({}): {}",
-                text(&c["cause"]).replace('-', " "),
-                text(&c["reason"])
-            ),
+            Some("paused") if c["cause"] == "waiting" => {
+                format!("waiting for a resume: {}", text(&c["reason"]))
+            }
+            Some("paused") => format!("paused: {}", text(&c["reason"])),
             _ => c.to_string(),
         };
         lines.push(format!("  - {line}"));
@@ -309,7 +331,7 @@ fn status_in_words(s: &Value) -> String {
         Some("manual") if control["lost"] == true => "the joystick (lost)".to_string(),
         Some("manual") => "the joystick".to_string(),
         Some("stopped-on-fault") => {
-            format!("nobody: stopped on a fault ({})", text(&control["fault"]))
+            format!("nobody: stopped ({})", text(&control["fault"]))
         }
         _ => control.to_string(),
     };
