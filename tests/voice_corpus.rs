@@ -363,8 +363,9 @@ fn a_run_that_listens_on_stdin_queues_a_spoken_fetch_and_e_stops_on_stop() {
     stdin
         .write_all(&raw_said(corpus, "stop", 1.5))
         .expect("the recording goes to the run");
+    // The e-stop goes out first and the voice's report after it: wait for both.
     let status = runtime.wait_for("/status", Duration::from_secs(30), |s| {
-        !s["stops"]["estop"].is_null()
+        !s["stops"]["estop"].is_null() && s["voice"]["heard"] == "stop"
     });
     assert!(
         status["stops"]["estop"].to_string().contains("voice: stop"),

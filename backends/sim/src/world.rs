@@ -385,21 +385,27 @@ impl SimWorld {
         let velocity = |w: &WheelPair<WheelState>| {
             (w.left.speed_rad_s * radius.left + w.right.speed_rad_s * radius.right) / 2.0
         };
-        let mut kinks: Vec<f64> = Wheel::BOTH
-            .iter()
-            .filter_map(|&w| {
-                motors
-                    .get(w)
-                    .zero_crossing(*start.get(w), *command.get(w), *friction.get(w))
-            })
-            .filter(|&t| t > 0.0 && t < dt)
-            .collect();
-        kinks.sort_by(f64::total_cmp);
-        kinks.push(dt);
+        // At most one kink per wheel, then the step's end: on the stack, as the control thread
+        // that steps the world allocates nothing per cycle (`tests/no_alloc.rs`).
+        let mut kinks = [dt; 3];
+        let mut pieces = 0;
+        for &w in &Wheel::BOTH {
+            if let Some(t) = motors
+                .get(w)
+                .zero_crossing(*start.get(w), *command.get(w), *friction.get(w))
+                .filter(|&t| t > 0.0 && t < dt)
+            {
+                kinks[pieces] = t;
+                pieces += 1;
+            }
+        }
+        kinks[..pieces].sort_by(f64::total_cmp);
+        kinks[pieces] = dt;
+        pieces += 1;
         let heading = self.pose.heading_rad;
         let (mut dx, mut dy, mut path, mut from) = (0.0, 0.0, 0.0, 0.0);
         let mut from_travel = WheelPair::splat(0.0);
-        for to in kinks {
+        for &to in &kinks[..pieces] {
             // Within a piece both speeds are ω* + (ω0 − ω*)·e^{−t/τ} with one τ: so is the
             // centre's, whose sign change (if any) splits the path's sum.
             let state = at(from);
@@ -423,14 +429,16 @@ impl SimWorld {
             let transient = velocity(&state) - steady;
             let tau = motors.left.time_constant_s;
             let turn = -steady / transient;
-            let mut ends = vec![to];
+            let mut ends = [to; 2];
+            let mut parts = 1;
             if transient != 0.0 && turn > 0.0 && turn < 1.0 {
                 let reverses = from - tau * turn.ln();
                 if reverses > from && reverses < to {
-                    ends.insert(0, reverses);
+                    ends = [reverses, to];
+                    parts = 2;
                 }
             }
-            for end in ends {
+            for &end in &ends[..parts] {
                 let (mid, half) = ((from + end) / 2.0, (end - from) / 2.0);
                 for (node, weight) in GAUSS_LEGENDRE_4 {
                     let wheels = at(mid + half * node);
