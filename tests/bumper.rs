@@ -9,7 +9,7 @@ use bedside_mission::MissionState;
 use bedside_mission::QueueState;
 use bedside_runtime::actors::Fault;
 use bedside_sim::BoxSettings;
-use common::logged::{Entry, Log, chair_ahead, start_logged};
+use common::logged::{Entry, Log, chair_ahead, drive_into_the_chair, start_logged};
 use common::*;
 use std::time::Duration;
 
@@ -176,12 +176,7 @@ async fn the_motors_get_a_stop_command_the_instant_the_bumper_closes() {
     let config = chair_ahead();
     let log = Log::default();
     let robot = start_logged(&config, &log).await;
-    let id = robot
-        .missions
-        .submit(go_to(place(5000.0, 1500.0, 0.0)))
-        .await
-        .unwrap();
-    wait_held(&robot, id).await;
+    drive_into_the_chair(&robot).await;
 
     let entries = log.entries();
     let (closed_at, _) = *entries

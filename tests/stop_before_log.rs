@@ -3,8 +3,7 @@
 
 mod common;
 
-use common::logged::{Entry, LatchLines, Log, chair_ahead, start_logged};
-use common::*;
+use common::logged::{Entry, LatchLines, Log, chair_ahead, drive_into_the_chair, start_logged};
 
 /// Issue 25 item 15: the stop goes out before the log line is written (a slow terminal or
 /// journal must not delay it).
@@ -20,12 +19,7 @@ async fn the_stop_command_goes_out_before_the_faults_log_line() {
     )
     .expect("the only subscriber");
     let robot = start_logged(&config, &log).await;
-    let id = robot
-        .missions
-        .submit(go_to(place(5000.0, 1500.0, 0.0)))
-        .await
-        .unwrap();
-    wait_held(&robot, id).await;
+    drive_into_the_chair(&robot).await;
     let entries: Vec<Entry> = log.entries().into_iter().map(|(_, e)| e).collect();
     let pressed = entries
         .iter()

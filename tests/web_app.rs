@@ -24,6 +24,19 @@ fn database() -> tempfile::TempDir {
     tempfile::tempdir().expect("a temp dir")
 }
 
+/// A robot started with `config` on a fresh database, and a desktop browser signed in on its
+/// caregiver view with the pose drawn live; none where Chromium is missing (the skip is printed).
+fn care_view(config: &str) -> Option<(tempfile::TempDir, Runtime, Browser)> {
+    let db = database();
+    let robot = Runtime::start(config, &db.path().join("missions.db"));
+    let browser = Browser::start()?;
+    browser.set_size(DESKTOP);
+    sign_in(&browser, &robot.base);
+    browser.goto(&format!("{}/care", robot.base));
+    browser.wait_for("a live pose", DRAWN, WAIT, |v| v[2] == json!(true));
+    Some((db, robot, browser))
+}
+
 /// The patient signs in once (the runtime has a token), then sees the patient view.
 fn sign_in(browser: &Browser, base: &str) {
     browser.goto(&format!("{base}/"));
@@ -220,15 +233,9 @@ fn stop_during_a_drive_latches_the_emergency_stop() {
 /// The status stream's loss shows as "disconnected", and the map's pose stops being live.
 #[test]
 fn losing_the_stream_shows_disconnected() {
-    let db = database();
-    let robot = Runtime::start("", &db.path().join("missions.db"));
-    let Some(browser) = Browser::start() else {
+    let Some((_db, robot, browser)) = care_view("") else {
         return;
     };
-    browser.set_size(DESKTOP);
-    sign_in(&browser, &robot.base);
-    browser.goto(&format!("{}/care", robot.base));
-    browser.wait_for("a live pose", DRAWN, WAIT, |v| v[2] == json!(true));
     let stopped = Instant::now();
     assert_eq!(robot.stop(), Some(130), "bedside exits on SIGTERM");
     browser.wait_for(
@@ -534,15 +541,9 @@ fn lease_of(status: &Value) -> (String, bool) {
 /// never shows in History, and giving control back lets it go on to its end.
 #[test]
 fn taking_over_with_the_pad_holds_the_mission_and_giving_back_goes_on() {
-    let db = database();
-    let robot = Runtime::start("", &db.path().join("missions.db"));
-    let Some(browser) = Browser::start() else {
+    let Some((_db, robot, browser)) = care_view("") else {
         return;
     };
-    browser.set_size(DESKTOP);
-    sign_in(&browser, &robot.base);
-    browser.goto(&format!("{}/care", robot.base));
-    browser.wait_for("a live pose", DRAWN, WAIT, |v| v[2] == json!(true));
     let (code, answer) = robot.post(
         "/missions",
         Some(json!({ "mission": { "kind": "fetch", "item": "water", "from": "shelf" } })),
@@ -580,15 +581,9 @@ fn taking_over_with_the_pad_holds_the_mission_and_giving_back_goes_on() {
 /// when asked (the other device then hears so), and when it lets go the robot stops.
 #[test]
 fn a_second_device_is_told_and_takes_over_only_explicitly() {
-    let db = database();
-    let robot = Runtime::start("", &db.path().join("missions.db"));
-    let Some(browser) = Browser::start() else {
+    let Some((_db, robot, browser)) = care_view("") else {
         return;
     };
-    browser.set_size(DESKTOP);
-    sign_in(&browser, &robot.base);
-    browser.goto(&format!("{}/care", robot.base));
-    browser.wait_for("a live pose", DRAWN, WAIT, |v| v[2] == json!(true));
     // The other device: a tablet renewing its lease at 20 Hz, slowly forward, until refused.
     let other = std::sync::Arc::new(std::sync::Mutex::new(Vec::<(u16, Value)>::new()));
     let stop_other = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -686,17 +681,11 @@ fn a_second_device_is_told_and_takes_over_only_explicitly() {
 /// backs the robot off the contact (only away from it, at creep speed); once free, Reset works.
 #[test]
 fn a_pressed_bumper_is_backed_off_with_the_pad_and_then_reset() {
-    let db = database();
     // A box across the way from home (700, 700) to the fridge (700, 1700).
     let boxed = "[[sim.boxes]]\nname = \"chair\"\nx_min_mm = 300.0\ny_min_mm = 1250.0\nx_max_mm = 1100.0\ny_max_mm = 1400.0\n";
-    let robot = Runtime::start(boxed, &db.path().join("missions.db"));
-    let Some(browser) = Browser::start() else {
+    let Some((_db, robot, browser)) = care_view(boxed) else {
         return;
     };
-    browser.set_size(DESKTOP);
-    sign_in(&browser, &robot.base);
-    browser.goto(&format!("{}/care", robot.base));
-    browser.wait_for("a live pose", DRAWN, WAIT, |v| v[2] == json!(true));
     let (code, answer) = robot.post(
         "/missions",
         Some(json!({ "mission": { "kind": "go-to", "place": "fridge" } })),

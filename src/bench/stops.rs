@@ -41,7 +41,7 @@ pub struct Trials {
     pub to_command: Vec<Duration>,
     /// Request → the wheels at rest.
     pub to_rest: Vec<Duration>,
-    /// Centre travel from the last sample before the request to rest, by odometry (mm).
+    /// Centre travel from the last sample before the request to rest, true (mm).
     pub travel_mm: Vec<f64>,
 }
 
@@ -218,20 +218,40 @@ impl Rig {
     /// `cruise`.
     async fn drive_at_speed(&mut self, cruise: f64, manual: bool) -> Result<(), String> {
         if manual {
+            // Each pad trial starts at home turned towards its longest clear run: driving
+            // forwards to cruise and stopping from wherever the last trial ended would, a few
+            // trials on, reach the furniture.
+            self.robot
+                .missions
+                .submit(Mission::GoTo {
+                    target: Target::Pose(
+                        pad_start(&self.config).ok_or("the configuration has no home place")?,
+                    ),
+                })
+                .await
+                .map_err(|e| e.to_string())?;
+            self.robot
+                .missions
+                .wait_idle()
+                .await
+                .map_err(|e| e.to_string())?;
             // Full forward on the pad, renewed by the trial itself.
             http(&self.base, "/manual/drive", pad(0.8))?;
         } else {
-            let place = if self.outbound {
-                far_place(&self.config)
+            let place = far_place(&self.config);
+            // Back by way of the home corner, whose fix renews the pose: a realistic world's
+            // odometry drifts, and an hour of legs on it alone ends against the furniture.
+            let mission = if self.outbound {
+                Mission::GoTo {
+                    target: Target::Place(place),
+                }
             } else {
-                "home".into()
+                Mission::Home
             };
             self.outbound = !self.outbound;
             self.robot
                 .missions
-                .submit(Mission::GoTo {
-                    target: Target::Place(place),
-                })
+                .submit(mission)
                 .await
                 .map_err(|e| e.to_string())?;
         }
@@ -264,9 +284,9 @@ impl Rig {
             .ok()
             .and_then(|l| l.last().map(|(_, size)| *size))
             .unwrap_or(0.0);
-        // Travel is read from odometry (the simulator's truth advances only as its devices are
-        // read): from the last sample before the request to the last at rest.
-        let from = self.robot.odometer.pose();
+        // Travel is the simulator's truth, which advances as its devices are read: from the
+        // last sample before the request to the last at rest.
+        let from = self.sim.true_pose();
         let asked = Instant::now();
         match interface {
             Interface::HttpEstop => {
@@ -292,22 +312,7 @@ impl Rig {
             )?,
             Interface::PadLeaseLapses => {}
         }
-        // The first command at or after the request that stops or brakes.
         let deadline = asked + Duration::from_secs(10);
-        let to_command = loop {
-            let found = self.log.lock().ok().and_then(|log| {
-                log.iter()
-                    .find(|(at, size)| *at >= asked && (*size == 0.0 || *size < before))
-                    .map(|(at, _)| *at - asked)
-            });
-            if let Some(took) = found {
-                break took;
-            }
-            if Instant::now() > deadline {
-                return Err("no stopping command within 10 s".into());
-            }
-            tokio::time::sleep(Duration::from_millis(1)).await;
-        };
         let to_rest = loop {
             let v = self.sim.wheel_speeds_mm_s();
             if v.left.abs() < 1.0 && v.right.abs() < 1.0 {
@@ -318,8 +323,14 @@ impl Rig {
             }
             tokio::time::sleep(Duration::from_millis(1)).await;
         };
+        let to_command = self
+            .log
+            .lock()
+            .ok()
+            .and_then(|log| stopping_command(&log, asked, before))
+            .ok_or("no stopping command before the wheels came to rest")?;
         tokio::time::sleep(self.config.sampler.period() * 2).await;
-        let travel = (self.robot.odometer.pose().position() - from.position()).norm();
+        let travel = (self.sim.true_pose().position() - from.position()).norm();
         self.recover(interface).await?;
         Ok((to_command, to_rest, travel))
     }
@@ -362,6 +373,27 @@ impl Rig {
     }
 }
 
+/// When the stop began: the first command at or after `asked`, below the last command before it
+/// (`before`), from which no later command is larger. A speed loop at cruise trims its command
+/// up and down; only the start of the descent that ends at rest is the stop acting.
+fn stopping_command(log: &[(Instant, f64)], asked: Instant, before: f64) -> Option<Duration> {
+    /// Commands are fractions of full drive: a thousandth is below any trim that speeds up.
+    const TRIM: f64 = 1e-3;
+    let mut start = None;
+    let mut largest_after = 0.0_f64;
+    // From the end backwards, while no later command is larger than this one.
+    for &(at, size) in log.iter().rev().take_while(|(at, _)| *at >= asked) {
+        if size + TRIM < largest_after {
+            break;
+        }
+        largest_after = largest_after.max(size);
+        if size < before {
+            start = Some(at - asked);
+        }
+    }
+    start
+}
+
 fn pad(forward: f64) -> serde_json::Value {
     serde_json::json!({ "forward": forward, "turn": 0.0, "client": "bench" })
 }
@@ -381,6 +413,40 @@ fn far_place(config: &BedsideSettings) -> String {
         })
         .map(|(name, _)| name.clone())
         .unwrap_or_else(|| "home".into())
+}
+
+/// Where the pad's trials start: home, turned towards the longest straight run on which the
+/// robot's footprint stays clear of the room's walls and known furniture.
+fn pad_start(config: &BedsideSettings) -> Option<bedside_runtime::settings::PlaceSettings> {
+    const STEP_MM: f64 = 50.0;
+    let home = config.places.get("home").copied()?;
+    let radius = config.platform.body_radius_mm;
+    let clear_mm = |heading_deg: f64| {
+        let (sin, cos) = heading_deg.to_radians().sin_cos();
+        let mut run = 0.0;
+        while run < config.room.diagonal_mm()
+            && config
+                .room
+                .check_target(
+                    home.x_mm + cos * (run + STEP_MM),
+                    home.y_mm + sin * (run + STEP_MM),
+                    heading_deg,
+                    radius,
+                )
+                .is_ok()
+        {
+            run += STEP_MM;
+        }
+        run
+    };
+    let heading_deg = (0..24)
+        .map(|i| f64::from(i) * 15.0)
+        .max_by(|a, b| clear_mm(*a).total_cmp(&clear_mm(*b)))
+        .unwrap_or(home.heading_deg);
+    Some(bedside_runtime::settings::PlaceSettings {
+        heading_deg,
+        ..home
+    })
 }
 
 /// Busy processes beside the robot; killed when dropped.
@@ -481,8 +547,17 @@ async fn soak(rig: &mut Rig, length: Duration, progress: &dyn Fn(&str)) -> Resul
                         soak.stops.push(fault);
                         // Counted; the soak goes on.
                         tokio::time::sleep(Duration::from_millis(200)).await;
-                        let _ = rig.robot.authority.reset("the soak").await;
-                        let _ = rig.robot.authority.resume("the soak").await;
+                        // A stop that cannot be reset (a bumper still pressed) ends the soak
+                        // with its cause, rather than waiting for a mission that cannot move.
+                        let reset = rig.robot.authority.reset("the soak").await;
+                        let resumed = rig.robot.authority.resume("the soak").await;
+                        if let Err(e) = reset.and(resumed) {
+                            return Err(format!(
+                                "the soak stopped on {} after {:.1} min: {e}",
+                                soak.stops.last().map_or("", String::as_str),
+                                started.elapsed().as_secs_f64() / 60.0
+                            ));
+                        }
                     }
                 }
             }
@@ -569,4 +644,38 @@ pub fn render(report: &Report) -> String {
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn log(asked: Instant, sizes: &[f64]) -> Vec<(Instant, f64)> {
+        sizes
+            .iter()
+            .enumerate()
+            .map(|(i, &size)| (asked + Duration::from_millis(50 * i as u64), size))
+            .collect()
+    }
+
+    #[test]
+    fn a_trim_down_at_cruise_is_not_the_stop_the_descent_to_rest_is() {
+        let asked = Instant::now();
+        // At cruise (0.50), trimmed down and up again, then braking to rest from the 4th.
+        let log = log(asked, &[0.49, 0.50, 0.50, 0.45, 0.30, 0.10, 0.0, 0.0]);
+        assert_eq!(
+            stopping_command(&log, asked, 0.50),
+            Some(Duration::from_millis(150))
+        );
+    }
+
+    #[test]
+    fn an_immediate_zero_is_the_stop_and_no_descent_is_none() {
+        let asked = Instant::now();
+        assert_eq!(
+            stopping_command(&log(asked, &[0.0, 0.0]), asked, 0.5),
+            Some(Duration::ZERO)
+        );
+        assert_eq!(stopping_command(&log(asked, &[0.5, 0.6]), asked, 0.5), None);
+    }
 }

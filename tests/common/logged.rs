@@ -106,3 +106,14 @@ pub async fn start_logged(config: &bedside::BedsideSettings, log: &Log) -> bedsi
         .await
         .expect("robot starts")
 }
+
+/// Sends the robot to the far wall of [`chair_ahead`]'s room and waits until the bumper's stop on
+/// the chair holds the mission.
+pub async fn drive_into_the_chair(robot: &bedside::Robot) {
+    let id = robot
+        .missions
+        .submit(super::go_to(super::place(5000.0, 1500.0, 0.0)))
+        .await
+        .unwrap();
+    super::wait_held(robot, id).await;
+}

@@ -833,6 +833,16 @@ mod tests {
         (emulator, drives)
     }
 
+    /// Reads the counters every period until a read fails: the error the injected fault made.
+    async fn first_read_error(rig: &mut Rig) -> HalError {
+        loop {
+            tokio::time::sleep(READ_PERIOD).await;
+            if let Err(e) = rig.devices.counters.read().await {
+                return e;
+            }
+        }
+    }
+
     async fn rig() -> Rig {
         rig_through(|link| link).await
     }
@@ -951,12 +961,7 @@ mod tests {
         let mut rig = rig().await;
         tokio::time::sleep(ms(500)).await;
         rig.emulator.inject(Injection::Silence { node: 1 }).await;
-        let error = loop {
-            tokio::time::sleep(READ_PERIOD).await;
-            if let Err(e) = rig.devices.counters.read().await {
-                break e;
-            }
-        };
+        let error = first_read_error(&mut rig).await;
         let failed_at = Instant::now();
         // The bus task takes the trip in its next turn; the paused clock stands still meanwhile.
         for _ in 0..10 {
@@ -1013,12 +1018,7 @@ mod tests {
                 error: 0x40,
             })
             .await;
-        let error = loop {
-            tokio::time::sleep(READ_PERIOD).await;
-            if let Err(e) = rig.devices.counters.read().await {
-                break e;
-            }
-        };
+        let error = first_read_error(&mut rig).await;
         assert!(
             error.message.contains("node 1 (right wheel): axis error"),
             "{error}"
@@ -1166,12 +1166,7 @@ mod tests {
                 error: 0x40,
             })
             .await;
-        let error = loop {
-            tokio::time::sleep(READ_PERIOD).await;
-            if let Err(e) = rig.devices.counters.read().await {
-                break e;
-            }
-        };
+        let error = first_read_error(&mut rig).await;
         assert!(error.message.contains("axis error"), "{error}");
         let lines = watch.lines.lock().unwrap().clone();
         let (line, estops) = lines
