@@ -221,20 +221,15 @@ impl Rig {
             // Each pad trial starts at home turned towards its longest clear run: driving
             // forwards to cruise and stopping from wherever the last trial ended would, a few
             // trials on, reach the furniture.
+            let start = pad_start(&self.config).ok_or("the configuration has no home place")?;
             self.robot
                 .missions
                 .submit(Mission::GoTo {
-                    target: Target::Pose(
-                        pad_start(&self.config).ok_or("the configuration has no home place")?,
-                    ),
+                    target: Target::Pose(start),
                 })
                 .await
                 .map_err(|e| e.to_string())?;
-            self.robot
-                .missions
-                .wait_idle()
-                .await
-                .map_err(|e| e.to_string())?;
+            self.missions_done().await?;
             // Full forward on the pad, renewed by the trial itself.
             http(&self.base, "/manual/drive", pad(0.8))?;
         } else {
@@ -353,16 +348,22 @@ impl Rig {
                 .resume("the bench")
                 .await
                 .map_err(|e| e.to_string())?;
-            self.robot
-                .missions
-                .wait_idle()
-                .await
-                .map_err(|e| e.to_string())?;
+            self.missions_done().await?;
         }
         if let Ok(mut log) = self.log.lock() {
             log.clear();
         }
         Ok(())
+    }
+
+    /// Waits until the queue has nothing left to run.
+    async fn missions_done(&self) -> Result<(), String> {
+        self.robot
+            .missions
+            .wait_idle()
+            .await
+            .map(|_| ())
+            .map_err(|e| e.to_string())
     }
 
     async fn shutdown(mut self) {

@@ -833,6 +833,20 @@ mod tests {
         (emulator, drives)
     }
 
+    /// Records, at each log line written from now on (until the guard drops), whether both axes'
+    /// `Estop` was already on the bus.
+    fn watch_estops(rig: &Rig) -> (EstopsAtEachLine, tracing::subscriber::DefaultGuard) {
+        use tracing_subscriber::layer::SubscriberExt;
+        let watch = EstopsAtEachLine {
+            bus: rig.bus.clone(),
+            host: rig.host,
+            lines: Arc::default(),
+        };
+        let guard =
+            tracing::subscriber::set_default(tracing_subscriber::registry().with(watch.clone()));
+        (watch, guard)
+    }
+
     /// Reads the counters every period until a read fails: the error the injected fault made.
     async fn first_read_error(rig: &mut Rig) -> HalError {
         loop {
@@ -1150,15 +1164,8 @@ mod tests {
     /// the trip's line is written, both axes' `Estop` is already on the bus.
     #[tokio::test(start_paused = true)]
     async fn the_estop_is_on_the_bus_before_the_trip_is_logged() {
-        use tracing_subscriber::layer::SubscriberExt;
         let mut rig = rig().await;
-        let watch = EstopsAtEachLine {
-            bus: rig.bus.clone(),
-            host: rig.host,
-            lines: Arc::default(),
-        };
-        let _logging =
-            tracing::subscriber::set_default(tracing_subscriber::registry().with(watch.clone()));
+        let (watch, _logging) = watch_estops(&rig);
         tokio::time::sleep(ms(500)).await;
         rig.emulator
             .inject(Injection::AxisError {
@@ -1205,7 +1212,6 @@ mod tests {
     /// logged — the trip's line and the failed sends' alike.
     #[tokio::test(start_paused = true)]
     async fn a_send_that_fails_during_a_stop_is_logged_after_the_stop() {
-        use tracing_subscriber::layer::SubscriberExt;
         let failing = Arc::new(std::sync::atomic::AtomicBool::new(false));
         let refusing = failing.clone();
         let rig = rig_through(move |link| RefusingNode {
@@ -1214,13 +1220,7 @@ mod tests {
             failing: refusing,
         })
         .await;
-        let watch = EstopsAtEachLine {
-            bus: rig.bus.clone(),
-            host: rig.host,
-            lines: Arc::default(),
-        };
-        let _logging =
-            tracing::subscriber::set_default(tracing_subscriber::registry().with(watch.clone()));
+        let (watch, _logging) = watch_estops(&rig);
         tokio::time::sleep(ms(200)).await;
         failing.store(true, std::sync::atomic::Ordering::Relaxed);
         // The next keepalive to node 0 fails: an I/O fault.
